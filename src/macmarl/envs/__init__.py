@@ -1,0 +1,19 @@
+"""Environments: the macro-action contract, the paper's domains and a registry."""
+
+from macmarl.envs.core import EnvState, MacroEnv, StepResult, TimeStep, random_actions
+from macmarl.envs.registry import UnknownEnvError, make, names, register
+
+# Each domain registers its scenarios on import (one line per domain module).
+
+
+__all__ = [
+    "EnvState",
+    "MacroEnv",
+    "StepResult",
+    "TimeStep",
+    "UnknownEnvError",
+    "make",
+    "names",
+    "random_actions",
+    "register",
+]

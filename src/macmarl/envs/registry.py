@@ -1,0 +1,46 @@
+"""Names of the registered environments: ``make("box-pushing-6x6", primitive=True)``."""
+
+from __future__ import annotations
+
+import difflib
+from typing import Any, Callable
+
+from macmarl.envs.core import MacroEnv
+
+Factory = Callable[..., MacroEnv]
+_REGISTRY: dict[str, tuple[Factory, dict[str, Any]]] = {}
+
+
+class UnknownEnvError(KeyError):
+    """Raised by :func:`make` for a name nobody registered."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0])
+
+
+def register(name: str, factory: Factory, **defaults: Any) -> None:
+    """Register ``factory(**defaults, **kwargs)`` under ``name`` (names are unique)."""
+    if name in _REGISTRY:
+        raise ValueError(f"environment {name!r} is already registered")
+    _REGISTRY[name] = (factory, defaults)
+
+
+def names() -> list[str]:
+    """All registered environment names, sorted."""
+    return sorted(_REGISTRY)
+
+
+def make(name: str, **kwargs: Any) -> MacroEnv:
+    """Build a registered environment; keyword arguments override its defaults
+    (``primitive=True`` gives the primitive-action variant of every domain)."""
+    if name not in _REGISTRY:
+        close = difflib.get_close_matches(name, names(), n=3, cutoff=0.5)
+        hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+        raise UnknownEnvError(
+            f"unknown environment {name!r}.{hint} Run `macmarl envs` to list all names."
+        )
+    factory, defaults = _REGISTRY[name]
+    try:
+        return factory(**{**defaults, **kwargs})
+    except TypeError as err:
+        raise TypeError(f"bad option for environment {name!r}: {err}") from None

@@ -8,9 +8,10 @@ import jax
 import numpy as np
 
 from macmarl.envs.core import EnvState, MacroEnv, TimeStep
+from macmarl.errors import MacmarlError
 
 
-class ActionError(ValueError):
+class ActionError(MacmarlError, ValueError):
     """An action the environment cannot take."""
 
 

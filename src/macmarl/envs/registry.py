@@ -6,16 +6,18 @@ import difflib
 from typing import Any, Callable
 
 from macmarl.envs.core import MacroEnv
+from macmarl.errors import MacmarlError
 
 Factory = Callable[..., MacroEnv]
 _REGISTRY: dict[str, tuple[Factory, dict[str, Any]]] = {}
 
 
-class UnknownEnvError(KeyError):
+class UnknownEnvError(MacmarlError, KeyError):
     """Raised by :func:`make` for a name nobody registered."""
 
-    def __str__(self) -> str:  # KeyError would quote the message
-        return str(self.args[0])
+
+class EnvOptionError(MacmarlError, ValueError):
+    """An option the environment's constructor rejects."""
 
 
 def register(name: str, factory: Factory, **defaults: Any) -> None:
@@ -42,5 +44,5 @@ def make(name: str, **kwargs: Any) -> MacroEnv:
     factory, defaults = _REGISTRY[name]
     try:
         return factory(**{**defaults, **kwargs})
-    except TypeError as err:
-        raise TypeError(f"bad option for environment {name!r}: {err}") from None
+    except (TypeError, ValueError) as err:
+        raise EnvOptionError(f"bad option for environment {name!r}: {err}") from None

@@ -11,20 +11,13 @@ from PIL import Image
 
 from macmarl.envs.core import MacroEnv, Policy
 from macmarl.envs.eager import EagerEnv
+from macmarl.envs.rollout import play_episode
 
 
 def episode_frames(env: MacroEnv, policy: Policy, seed: int = 0) -> tuple[list[np.ndarray], float]:
     """Run one episode with ``policy``; return its frames and discounted return."""
-    eager = EagerEnv(env, seed)
-    policy.reset()
-    ts = eager.reset()
-    frames = [env.render(eager.state)]
-    ret, t = 0.0, 0
-    while not ts.done:
-        ts = eager.step(policy.act(ts))
-        ret += env.discount**t * float(ts.reward)
-        t += 1
-        frames.append(env.render(eager.state))
+    frames: list[np.ndarray] = []
+    ret = play_episode(EagerEnv(env, seed), policy, lambda e: frames.append(env.render(e.state)))
     return frames, ret
 
 

@@ -1,0 +1,5 @@
+import sys
+
+from macmarl.cli import main
+
+sys.exit(main())

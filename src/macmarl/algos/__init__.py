@@ -1,0 +1,1 @@
+"""Learning algorithms; each module exposes ``make_train(config, env)``."""

@@ -4,6 +4,7 @@ from macmarl.envs.core import EnvState, MacroEnv, StepResult, TimeStep, random_a
 from macmarl.envs.registry import UnknownEnvError, make, names, register
 
 # Each domain registers its scenarios on import (one line per domain module).
+from macmarl.envs import overcooked  # noqa: E402,F401
 
 
 __all__ = [

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
+import time
+from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from macmarl.envs.core import MacroEnv, Policy
@@ -102,13 +105,99 @@ def cmd_rollout(args: argparse.Namespace) -> None:
         print(f"  optimal return {env.optimal_return:.4f}")
 
 
+def _is_run(path: str) -> bool:
+    return (Path(path) / "config.yaml").is_file()
+
+
 def cmd_render(args: argparse.Namespace) -> None:
     from macmarl.envs.render import episode_frames, save_gif
 
-    env = _make_env(args.env, args.primitive)
-    frames, ret = episode_frames(env, _policy(env, args.policy, args.seed), args.seed)
+    if _is_run(args.env):
+        from macmarl.experiment import LearnedPolicy, make_env, restore
+
+        cfg, algo, states, seeds = restore(args.env, args.params)
+        env = make_env(cfg)
+        state = jax_index(states, seeds.index(args.run_seed) if args.run_seed in seeds else 0)
+        policy: Policy = LearnedPolicy(algo, state, args.seed)
+    else:
+        env = _make_env(args.env, args.primitive)
+        policy = _policy(env, args.policy, args.seed)
+    frames, ret = episode_frames(env, policy, args.seed)
     path = save_gif(frames, args.out, fps=args.fps)
     print(f"wrote {path} ({len(frames)} frames, discounted return {ret:.4f})")
+
+
+def jax_index(tree: Any, i: int) -> Any:
+    import jax
+
+    return jax.tree.map(lambda x: x[i], tree)
+
+
+def cmd_train(args: argparse.Namespace) -> None:
+    from macmarl.config import parse_overrides
+    from macmarl.experiment import resolve_config, train
+
+    overrides: dict[str, Any] = parse_overrides(args.set or [])
+    if args.episodes is not None:
+        overrides["total_episodes"] = args.episodes
+    if args.seeds < 1:
+        raise CliError("--seeds must be at least 1")
+    cfg = resolve_config(args.env, args.algo, args.config, overrides, primitive=args.primitive)
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    out = args.out
+    if out is None:
+        out = Path("runs") / f"{cfg.env}{'-primitive' if cfg.primitive else ''}-{cfg.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
+    result = train(cfg, seeds, out=out, progress=not args.quiet)
+    final = result.final_returns()
+    summary = {
+        "run": str(result.out), "env": cfg.env, "algo": cfg.algo, "seeds": seeds,
+        "episodes": cfg.total_episodes, "final_eval_return_mean": float(final.mean()),
+        "final_eval_return_per_seed": final.tolist(), "best_eval_return_per_seed": result.best_return.tolist(),
+        "wall_s": round(result.wall_s, 2),
+    }
+    if args.json:
+        print(json.dumps(summary))
+        return
+    optimal = _make_env(cfg.env, cfg.primitive).optimal_return
+    print(f"\n{cfg.algo} on {cfg.env}: final evaluation return {final.mean():.3f} "
+          f"(per seed: {', '.join(f'{r:.2f}' for r in final)})"
+          + (f"; optimal {optimal:.3f}" if optimal is not None else ""))
+    print(f"{len(seeds)} seed(s) x {cfg.total_episodes} episodes in {result.wall_s:.1f} s; run directory {result.out}")
+
+
+def cmd_eval(args: argparse.Namespace) -> None:
+    import jax
+    import numpy as np
+
+    from macmarl.experiment import restore
+
+    cfg, algo, states, seeds = restore(args.run, args.params)
+    cfg_eval = dataclasses.replace(cfg, eval_episodes=args.episodes)
+    from macmarl.experiment import algo_entry, make_env
+
+    algo = algo_entry(cfg.algo).load()[1](cfg_eval, make_env(cfg_eval))
+    keys = jax.vmap(jax.random.PRNGKey)(jax.numpy.asarray(seeds) + 10_000)
+    returns = np.asarray(jax.jit(jax.vmap(algo.evaluate))(states, keys))
+    result = {"run": args.run, "params": args.params, "episodes": args.episodes, "seeds": seeds,
+              "eval_return_per_seed": returns.tolist(), "eval_return_mean": float(returns.mean())}
+    if args.json:
+        print(json.dumps(result))
+        return
+    print(f"{cfg.algo} on {cfg.env} ({args.params} parameters, {args.episodes} episode(s) per seed)")
+    for s, r in zip(seeds, returns):
+        print(f"  seed {s}: {r:.4f}")
+    print(f"  mean {returns.mean():.4f}")
+
+
+def cmd_presets(args: argparse.Namespace) -> None:
+    from macmarl.experiment import preset_path, presets
+
+    rows = presets()
+    if args.json:
+        print(json.dumps({"presets": [{"env": e, "name": n, "path": str(preset_path(e, n))} for e, n in rows]}))
+        return
+    for env, name in rows:
+        print(f"{env:<24} {name}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -122,8 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     s.set_defaults(func=cmd_envs)
 
-    def env_args(s: argparse.ArgumentParser) -> None:
-        s.add_argument("env", metavar="ENV", help="environment name (see `macmarl envs`)")
+    def env_args(s: argparse.ArgumentParser, what: str = "environment name (see `macmarl envs`)") -> None:
+        s.add_argument("env", metavar="ENV", help=what)
         s.add_argument("--policy", choices=["random", "optimal"], default="random",
                        help="uniform random actions, or the spec's scripted optimum (default: random)")
         s.add_argument("--primitive", action="store_true", help="use the primitive-action variant")
@@ -135,11 +224,41 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     s.set_defaults(func=cmd_rollout)
 
-    s = sub.add_parser("render", help="draw one episode of a policy as a GIF")
-    env_args(s)
+    s = sub.add_parser("render", help="draw one episode (of a policy, or of a trained RUN) as a GIF")
+    env_args(s, "environment name (see `macmarl envs`), or a RUN directory of `macmarl train`")
     s.add_argument("--out", default="episode.gif", help="output GIF path (default: episode.gif)")
     s.add_argument("--fps", type=float, default=4.0, help="frames per second (default: 4)")
+    s.add_argument("--params", choices=["final", "best"], default="final",
+                   help="with a RUN directory: which saved parameters to use (default: final)")
+    s.add_argument("--run-seed", type=int, default=0, help="with a RUN directory: which trained seed to show")
     s.set_defaults(func=cmd_render)
+
+    from macmarl.experiment import ALGOS
+
+    s = sub.add_parser("train", help="train an algorithm on an environment over several seeds")
+    s.add_argument("env", metavar="ENV", help="environment name (see `macmarl envs`)")
+    s.add_argument("algo", metavar="ALGO", help=f"algorithm: {', '.join(sorted(ALGOS))}")
+    s.add_argument("--seeds", type=int, default=1, help="number of seeds, trained vmapped in one process")
+    s.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
+    s.add_argument("--episodes", type=int, default=None, help="training episodes (default: the preset's)")
+    s.add_argument("--config", default=None, help="a preset YAML file (default: the paper's preset for ENV and ALGO)")
+    s.add_argument("--set", nargs="*", metavar="FIELD=VALUE", help="override config fields, e.g. --set lr=1e-3")
+    s.add_argument("--primitive", action="store_true", help="train on the primitive-action variant")
+    s.add_argument("--out", default=None, help="run directory (default: runs/<env>-<algo>-<time>)")
+    s.add_argument("--quiet", action="store_true", help="no progress display")
+    s.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    s.set_defaults(func=cmd_train)
+
+    s = sub.add_parser("eval", help="evaluate the policies of a trained run")
+    s.add_argument("run", metavar="RUN", help="run directory written by `macmarl train`")
+    s.add_argument("--episodes", type=int, default=10, help="evaluation episodes per seed (default: 10)")
+    s.add_argument("--params", choices=["final", "best"], default="final", help="which saved parameters")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_eval)
+
+    s = sub.add_parser("presets", help="list the shipped experiment presets (configs/)")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_presets)
     return p
 
 

@@ -184,7 +184,11 @@ class ValueBased:
     update: Callable[[ValueState, int], tuple[ValueState, dict]]
     evaluate: Callable[[ValueState, Array], Array]
     greedy_act: Callable[[ValueState], Callable]
+    carry0: Any  # the acting policy's initial carry (hidden states)
     iteration_episodes: int
+    loss_terms: Callable[[ValueState, dict], dict]
+    episode_batch: Callable[[Episode], dict]
+    behaviour_act: Callable[..., Callable]  # (state, eps, second_env=False) -> act
 
 
 def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
@@ -310,16 +314,20 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
         cond = lambda q, d, m, av: conditional_argmax(q, ~d, m, av, num_actions)  # noqa: E731
         return jax.vmap(jax.vmap(cond))(qn, batch["mac_done"], batch["action"], batch["avail_next"])
 
-    def cen_loss(params: Any, target: Any, batch: dict, h: Array) -> Array:
+    def cen_terms(params: Any, target: Any, batch: dict) -> tuple[Array, Array, Array]:
+        """(Q of the executed joint action, conditional Double-Q target, ℓJ), each ``[B, W]``."""
         der = batch["der"]
         xs, us, xn = cen_inputs(batch)
         q, qn = scan_batch(cen_net, params, xs, us, xn)
         _, qn_target = scan_batch(cen_net, target, xs, us, xn)
         best = batched_conditional_argmax(jax.lax.stop_gradient(qn), batch)
         y = der.reward_joint + der.discount_joint * (1.0 - der.term) * take(qn_target, best)
-        return td_loss(take(q, joint_index(batch["action"], num_actions)), y, der.loss_joint, h)
+        return take(q, joint_index(batch["action"], num_actions)), y, der.loss_joint
 
-    def dec_loss_i(params: Any, target: Any, batch: dict, i: Array, best: Array | None, h: Array) -> Array:
+    def dec_terms(params: Any, target: Any, batch: dict, i: Array, best: Array | None) -> tuple[Array, Array, Array]:
+        """(Q of agent i's executed macro-action, its target, ℓ_i), each ``[B, W]``. Without
+        ``best`` the target is Double-Q on agent i's own net (Mac-Dec-Q); DDRQN passes the
+        component of the centralized conditional argmax."""
         der = batch["der"]
         xs, us, xn = dec_inputs(batch, i)
         q, qn = scan_batch(dec_net, params, xs, us, xn)
@@ -327,7 +335,32 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
         if best is None:  # Double-Q: the action from the online net, its value from the target
             best = masked_argmax(jax.lax.stop_gradient(qn), batch["avail_next"][:, :, i])
         y = der.reward[..., i] + der.discount[..., i] * (1.0 - der.term) * take(qn_target, best)
-        return td_loss(take(q, batch["action"][:, :, i]), y, der.loss[..., i], h)
+        return take(q, batch["action"][:, :, i]), y, der.loss[..., i]
+
+    def cen_loss(params: Any, target: Any, batch: dict, h: Array | float) -> Array:
+        return td_loss(*cen_terms(params, target, batch), h)
+
+    def dec_loss_i(params: Any, target: Any, batch: dict, i: Array, best: Array | None, h: Array) -> Array:
+        return td_loss(*dec_terms(params, target, batch, i, best), h)
+
+    def loss_terms(s: ValueState, batch: dict) -> dict:
+        """Every (prediction, target, loss mask) the method's losses use on ``batch``, with the
+        current parameters: ``{"dec": [N, B, W] each, "cen": [B, W] each}`` (for inspection
+        and tests)."""
+        out = {}
+        best = None
+        if s.cen is not None:
+            out["cen"] = cen_terms(s.cen.params, s.cen.target, batch)
+            if cfg.algo != "mac-cen-q":
+                best = split_joint(cen_next_argmax(s.cen.params, batch), num_actions)
+        if s.dec is not None:
+            out["dec"] = jax.vmap(lambda p, t, i, b: dec_terms(p, t, batch, i, b), in_axes=(0, 0, 0, None if best is None else 2))(
+                s.dec.params, s.dec.target, jnp.arange(N), best)
+        return out
+
+    def episode_batch(ep: Episode) -> dict:
+        """Whole episodes ``[B, H]`` as a training batch (what the replay would return)."""
+        return {**to_record(ep), "valid": ep.valid, "first": ep.valid & (jnp.arange(ep.valid.shape[-1]) == 0)}
 
     def dec_step(learner: Learner, batch: dict, best: Array | None, h: Array) -> tuple[Learner, Array]:
         def one(params, target, opt, i, best_i):
@@ -430,5 +463,8 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
         return jnp.mean(discounted_returns(ep, cfg.gamma))
 
     return ValueBased(cfg=cfg, env=env, init=init, update=update, evaluate=evaluate,
-                      greedy_act=greedy_act, iteration_episodes=cfg.n_envs)
+                      greedy_act=greedy_act, carry0=carry0, iteration_episodes=cfg.n_envs,
+                      loss_terms=loss_terms, episode_batch=episode_batch,
+                      behaviour_act=lambda s, eps, second_env=False: make_act(
+                          s, eps, second_mode if second_env else main_mode, greedy=False))
 

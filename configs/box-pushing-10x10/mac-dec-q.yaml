@@ -1,0 +1,23 @@
+# Mac-Dec-Q on Box Pushing 10x10: the reference script row of spec section 11.
+gamma: 0.98
+lr: 0.001
+total_episodes: 40000
+start_train: 500
+eps_end: 0.05
+buffer_size: 100000
+sample_episodes: false
+target_update_freq: 5000
+history_explore: false
+eval_freq: 100
+eval_episodes: 1
+n_envs: 1
+batch_size: 32
+train_freq: 14
+trace_len: 14
+eps_decay_episodes: 6000
+dynamic_h: true
+init_h: 0.2
+end_h: 0.4
+dec_mlp: 32
+dec_gru: 32
+dec_head: 32

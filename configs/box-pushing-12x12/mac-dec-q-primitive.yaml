@@ -1,0 +1,24 @@
+# Primitive-action baseline Dec-HDRQN on Box Pushing 12x12: no reference script (spec section 14.1); the same hyperparameters as the macro-action method.
+gamma: 0.98
+lr: 0.001
+total_episodes: 40000
+start_train: 500
+eps_end: 0.05
+buffer_size: 100000
+sample_episodes: false
+target_update_freq: 5000
+history_explore: false
+eval_freq: 100
+eval_episodes: 1
+n_envs: 1
+batch_size: 32
+train_freq: 20
+trace_len: 20
+eps_decay_episodes: 6000
+dynamic_h: true
+init_h: 0.2
+end_h: 0.4
+dec_mlp: 32
+dec_gru: 32
+dec_head: 32
+primitive: true

@@ -1,0 +1,23 @@
+# Primitive-action baseline Cen-Q on Box Pushing 8x8: no reference script (spec section 14.1); the same hyperparameters as the macro-action method.
+gamma: 0.98
+lr: 0.001
+total_episodes: 40000
+start_train: 500
+eps_end: 0.05
+buffer_size: 100000
+sample_episodes: false
+target_update_freq: 5000
+history_explore: false
+eval_freq: 100
+eval_episodes: 1
+n_envs: 1
+batch_size: 64
+train_freq: 10
+trace_len: 10
+eps_decay_episodes: 4000
+init_h: 1.0
+end_h: 1.0
+cen_mlp: 32
+cen_gru: 64
+cen_head: 32
+primitive: true

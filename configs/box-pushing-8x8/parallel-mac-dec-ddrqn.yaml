@@ -1,0 +1,27 @@
+# Parallel-MacDec-DDRQN on Box Pushing 8x8. The reference has no script for it (spec section 14.1): the shared fields follow the Mac-Cen-Q row, the decentralized hysteresis the Mac-Dec-Q row, one learning rate.
+gamma: 0.98
+lr: 0.001
+total_episodes: 40000
+start_train: 500
+eps_end: 0.05
+buffer_size: 100000
+sample_episodes: false
+target_update_freq: 5000
+history_explore: false
+eval_freq: 100
+eval_episodes: 1
+n_envs: 1
+batch_size: 64
+train_freq: 10
+trace_len: 10
+eps_decay_episodes: 4000
+dynamic_h: true
+init_h: 0.2
+end_h: 0.4
+dec_mlp: 32
+dec_gru: 32
+dec_head: 32
+cen_mlp: 32
+cen_gru: 64
+cen_head: 32
+cen_explore: true

@@ -1,0 +1,121 @@
+"""Run directories: resolved config, metrics CSV, parameters; every write is atomic."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import platform
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import yaml
+from flax import serialization
+
+from macmarl.config import to_dict
+from macmarl.errors import MacmarlError
+
+
+class RunDirError(MacmarlError, ValueError):
+    """A run directory or checkpoint that is missing, incomplete or corrupt."""
+
+
+def atomic_write(path: Path, data: bytes | str) -> None:
+    """Write ``data`` to a temporary file beside ``path`` and rename it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    mode = "wb" if isinstance(data, bytes) else "w"
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode) as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def provenance() -> dict[str, Any]:
+    """Library versions and the git commit the run was made with."""
+    import flax
+    import jax
+    import optax
+
+    import macmarl
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                                cwd=Path(__file__).parent).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {"macmarl": macmarl.__version__, "jax": jax.__version__, "flax": flax.__version__,
+            "optax": optax.__version__, "numpy": np.__version__, "python": platform.python_version(),
+            "git_commit": commit, "device": jax.devices()[0].device_kind}
+
+
+def create(out: str | Path, cfg: Any, seeds: Sequence[int]) -> Path:
+    """Make the run directory and write ``config.yaml`` (the resolved config, seeds, versions)."""
+    out = Path(out)
+    if (out / "config.yaml").exists():
+        raise RunDirError(f"{out} already holds a run; choose another --out or delete it")
+    doc = {"config": to_dict(cfg), "seeds": list(seeds), "provenance": provenance()}
+    atomic_write(out / "config.yaml", yaml.safe_dump(doc, sort_keys=False))
+    return out
+
+
+def write_metrics(out: Path, rows: list[dict]) -> None:
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns)
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write(out / "metrics.csv", buf.getvalue())
+
+
+def save_params(path: Path, params: Any) -> None:
+    atomic_write(path, serialization.msgpack_serialize(_to_plain(params)))
+
+
+def _to_plain(tree: Any) -> Any:
+    if isinstance(tree, dict):
+        return {k: _to_plain(v) for k, v in tree.items()}
+    return np.asarray(tree)
+
+
+def finish(out: Path, result: Any) -> None:
+    """Write the final and best parameters and a summary of the run."""
+    save_params(out / "params_final.msgpack", result.final_params)
+    save_params(out / "params_best.msgpack", result.best_params)
+    summary = {
+        "seeds": result.seeds,
+        "final_eval_return": result.final_returns().tolist(),
+        "best_eval_return": np.asarray(result.best_return).tolist(),
+        "wall_s": round(result.wall_s, 3),
+    }
+    atomic_write(out / "summary.json", json.dumps(summary, indent=2))
+
+
+def load(run: str | Path) -> tuple[dict, dict]:
+    """The ``config.yaml`` document and the final parameters of a finished run."""
+    run = Path(run)
+    if not (run / "config.yaml").is_file():
+        raise RunDirError(f"{run} is not a run directory (no config.yaml); pass the --out folder of `macmarl train`")
+    try:
+        doc = yaml.safe_load((run / "config.yaml").read_text())
+        assert isinstance(doc, dict) and "config" in doc and "seeds" in doc
+    except Exception:
+        raise RunDirError(f"{run / 'config.yaml'} is corrupt; re-run `macmarl train`") from None
+    return doc, load_params(run / "params_final.msgpack")
+
+
+def load_params(path: Path) -> dict:
+    if not path.is_file():
+        raise RunDirError(f"{path} is missing: the run did not finish; train it again")
+    try:
+        return serialization.msgpack_restore(path.read_bytes())
+    except Exception:
+        raise RunDirError(f"{path} is corrupt (not a macmarl parameter file); train the run again") from None

@@ -255,3 +255,14 @@ def test_individual_and_joint_views_of_the_same_sampled_windows():
             e, t = int(b.data["id"][k, p]), int(b.step[k, p])
             want = np.asarray(derived.reward[e, t])
             np.testing.assert_array_equal(b.data["derived"].reward[k, p], want)
+
+
+def test_bad_arguments_get_clear_errors():
+    with pytest.raises(ValueError, match="capacity"):
+        rb.init(EXAMPLE, 0)
+    with pytest.raises(ValueError, match="trace_len"):
+        rb.init(EXAMPLE, 10, trace_len=0)
+    with pytest.raises(ValueError, match="leading time length"):
+        rb.init({"a": np.zeros(3), "b": np.zeros(4)}, 10)
+    with pytest.raises(ValueError, match="sample_windows|trace_len"):
+        rb.sample_windows(rb.init(EXAMPLE, 4), jax.random.key(0), 2)

@@ -101,7 +101,10 @@ class Batch:
 # ------------------------------------------------------------------------------ construction
 def _horizon_of(episode: Any) -> int:
     """The common leading (time) length of an episode pytree's leaves."""
-    lengths = {jnp.shape(leaf)[0] for leaf in jax.tree.leaves(episode)}
+    shapes = [jnp.shape(leaf) for leaf in jax.tree.leaves(episode)]
+    if not shapes or any(len(shape) == 0 for shape in shapes):
+        raise ValueError("an episode must be a non-empty pytree of [H, ...] arrays (time first)")
+    lengths = {shape[0] for shape in shapes}
     if len(lengths) != 1:
         raise ValueError(f"all fields of an episode need one leading time length, got {lengths}")
     return lengths.pop()
@@ -126,6 +129,8 @@ def init(
     else:
         if trace_len < 1:
             raise ValueError(f"trace_len must be a positive int, got {trace_len}")
+        if max_episodes is not None and max_episodes < 1:
+            raise ValueError(f"max_episodes must be a positive int, got {max_episodes}")
         slots, window = max_episodes or capacity // trace_len + 1, trace_len
     horizon = _horizon_of(example_episode)
     data = jax.tree.map(

@@ -73,6 +73,11 @@ ITEM_START = np.array([[0, 5], [1, 6], [2, 6], [5, 6], [6, 5]], np.int32)
 AGENT_START = np.array([[1, 2], [1, 4], [5, 2]], np.int32)
 ENTITY_START = np.concatenate([ITEM_START, KNIFE_CELLS, DELIVERY_CELL[None], AGENT_START])
 TASK_ONE_HOT = np.eye(7, dtype=np.float32)[6]  # task 6: lettuce-onion-tomato salad
+# Normalised coordinates and chop statuses by table lookup, so that every compilation (jit,
+# vmap, fused or not) produces bit-identical observations.
+_COORD = (np.arange(SIZE) / SIZE).astype(np.float32)
+_STATUS = (np.arange(4) / 3).astype(np.float32)
+_DECAY = np.float32(1 / 3)
 COUNTER_ROWS = np.array([3, 2, 4, 1, 5], np.int32)  # go-to-counter search order (map B)
 
 # Macro-action ids shared by both maps; the one-step moves follow (map B first has go-to-counter).
@@ -183,7 +188,7 @@ def true_positions(kit: Kitchen) -> Array:
 def encode(positions: Array, status: Array, mask: Array) -> Array:
     """The 32-float vector of §7 from entity cells ``[11, 2]``, food statuses ``[3]`` (already
     normalised) and a visibility mask ``[11]`` (masked entities get zeros in all entries)."""
-    xy = jnp.where(mask[:, None], positions.astype(jnp.float32) / SIZE, 0.0)
+    xy = jnp.where(mask[:, None], jnp.asarray(_COORD)[positions], 0.0)
     st = jnp.where(mask[:NUM_FOODS], status, 0.0)
     foods = jnp.concatenate([xy[:NUM_FOODS], st[:, None]], axis=1).reshape(-1)
     return jnp.concatenate([foods, xy[NUM_FOODS:].reshape(-1), jnp.asarray(TASK_ONE_HOT)])
@@ -375,14 +380,14 @@ def update_beliefs(
 ) -> tuple[Array, Array, Array]:
     """Each agent's memory after a step; also returns the visibility masks ``[3, 11]``."""
     truth = true_positions(kit)
-    status = kit.chop.astype(jnp.float32) / CHOPPED
+    status = jnp.asarray(_STATUS)[kit.chop]
     start = jnp.asarray(ENTITY_START)
 
     def one(own: Array, bpos: Array, bstat: Array) -> tuple[Array, Array, Array]:
         seen = _in_view(truth, own)
         checked = _in_view(bpos, own)
         pos = jnp.where(seen[:, None], truth, jnp.where(checked[:, None], start, bpos))
-        stat = jnp.where(seen[:NUM_FOODS], status, bstat / CHOPPED)
+        stat = jnp.where(seen[:NUM_FOODS], status, bstat * _DECAY)
         return pos, stat, seen
 
     return jax.vmap(one)(kit.agent_pos, belief_pos, belief_status)
@@ -402,7 +407,7 @@ def belief_map(layout: Array, bpos: Array) -> Array:
 def macro_observations(kit: Kitchen) -> Array:
     """``[3, 32]`` masked true vectors Z_i (spec §7)."""
     truth = true_positions(kit)
-    status = kit.chop.astype(jnp.float32) / CHOPPED
+    status = jnp.asarray(_STATUS)[kit.chop]
     seen = jax.vmap(lambda own: _in_view(truth, own))(kit.agent_pos)
     return jax.vmap(lambda m: encode(truth, status, m))(seen)
 
@@ -505,7 +510,7 @@ class Overcooked(MacroEnv[OvercookedState]):
 
     def global_state(self, state: OvercookedState) -> Array:
         kit = state.kitchen
-        status = kit.chop.astype(jnp.float32) / CHOPPED
+        status = jnp.asarray(_STATUS)[kit.chop]
         return encode(true_positions(kit), status, jnp.ones((NUM_ENTITIES,), bool))
 
     # ------------------------------------------------------------------ macro-actions (§9)
@@ -634,10 +639,9 @@ class Overcooked(MacroEnv[OvercookedState]):
 
     def optimal_policy(self) -> Policy:
         """The spec's best known schedules (§14); primitive variant: their primitive actions."""
-        schedules = OPTIMAL_SCHEDULES[self.map_name]
-        if not self.primitive:
-            return ScheduledPolicy(schedules)
-        return ScheduledPolicy(primitive_replay(self.map_name, schedules))
+        if self.primitive:
+            return ScheduledPolicy([parse_primitive(p) for p in OPTIMAL_PRIMITIVE[self.map_name]])
+        return ScheduledPolicy(OPTIMAL_SCHEDULES[self.map_name])
 
 
 def _expand(spec: list[tuple[int, int]]) -> list[int]:
@@ -669,21 +673,22 @@ OPTIMAL_SCHEDULES: dict[str, list[list[int]]] = {
 }
 
 
-def primitive_replay(map_name: str, schedules: list[list[int]], steps: int = 200) -> list[list[int]]:
-    """The primitive actions the macro env applies while running ``schedules`` (until done);
-    replayed in the primitive env they give the same trajectory (spec §13 S8)."""
-    env = Overcooked(map_name)
-    policy = ScheduledPolicy(schedules)
-    step = jax.jit(env.step)
-    state, ts = env.reset(jax.random.PRNGKey(0))
-    actions: list[list[int]] = [[] for _ in range(NUM_AGENTS)]
-    for _ in range(steps):
-        state, ts = step(jax.random.PRNGKey(0), state, policy.act(jax.tree.map(np.asarray, ts)))
-        for i, a in enumerate(np.asarray(state.inner.last_action)):
-            actions[i].append(int(a))
-        if bool(ts.done):
-            break
-    return [a + [STAY] for a in actions]
+# The primitive actions the macro env applies while running those schedules (R D L U S per
+# step, until the delivery); replayed in the primitive env they give the same trajectory and
+# return (spec §13 S8 lists map A's; tests check both against the macro runs).
+OPTIMAL_PRIMITIVE: dict[str, list[str]] = {
+    "A": ["DRRRRLLLLLLLLULLLRRSSSSSS", "RULLLLLRRRRRDLLLLLLLLRSSS", "RRRRUULLLULLLLLDRUULLDLDL"],
+    "B": [
+        "DDSSSSRULLLLLLDRSSSSSSSSSSSRRUULLDLDL",
+        "RUDDLLURRDLLDDRRUULLUURRDLLSSSSSSSSSS",
+        "USSSSSSSUSSSRUULLLLLRDSSSSSRLLLLLRSSS",
+    ],
+}
+
+
+def parse_primitive(plan: str) -> list[int]:
+    """``"RDLUS"`` letters to primitive action ids, with a final stay that repeats."""
+    return ["RDLUS".index(ch) for ch in plan] + [STAY]
 
 
 def _make(map_name: str, **kwargs: Any) -> Overcooked:

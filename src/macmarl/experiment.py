@@ -268,13 +268,18 @@ class _Progress:
         self.tty = sys.stderr.isatty()
         self.log = log
         self.last_len = 0
+        self.marks: list[tuple[float, int, int]] = []  # (wall, episodes, env steps) per update
 
     def update(self, episodes: int, env_steps: int, returns: np.ndarray, wall: float) -> None:
         if not self.enabled:
             return
+        self.marks.append((wall, episodes, env_steps))
         frac = episodes / max(self.total, 1)
-        rate = env_steps / wall if wall > 0 else 0.0
-        eta = wall / frac - wall if frac > 0 else float("nan")
+        rate, eta = 0.0, float("nan")
+        if len(self.marks) >= 3:  # the first chunk includes compilation: time from the second on
+            (w0, e0, _), (w1, _, s1), (w2, e2, s2) = self.marks[1], self.marks[-2], self.marks[-1]
+            rate = (s2 - s1) / max(w2 - w1, 1e-9)
+            eta = (self.total - e2) * (w2 - w0) / max(e2 - e0, 1)
         se = returns.std() / np.sqrt(len(returns)) if len(returns) > 1 else 0.0
         line = (f"{self.cfg.algo} {self.cfg.env} x{self.n_seeds} seeds | episodes {episodes}/{self.total} "
                 f"({100 * frac:.0f}%) | eval {returns.mean():.2f} ± {se:.2f} | {rate:,.0f} env steps/s | "

@@ -1,0 +1,112 @@
+"""Environment throughput: env steps per second with random macro-actions.
+
+For each env and each number of parallel envs, one jitted ``lax.scan`` over ``vmap(step)``
+(finished episodes restart at once) is compiled, then timed after compilation; the eager path
+(``EagerEnv``: one jitted step per Python call, NumPy in and out, validated actions) is timed
+on the same env. Prints one JSON line per measurement and a Markdown table at the end.
+
+    python benchmarks/env_throughput.py box-pushing-6x6 box-pushing-14x14 --batch 1 256 4096
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import macmarl
+from macmarl.envs import make, random_actions
+from macmarl.envs.eager import EagerEnv
+
+
+def batched_runner(env, n_envs: int, steps: int):
+    """A jitted function running ``steps`` steps of ``n_envs`` envs with random actions."""
+
+    def one_step(carry, key, actions):
+        state, ts = carry
+        k_step, k_reset = jax.random.split(key)
+        state, ts = env.step(k_step, state, actions)
+        fresh = env.reset(k_reset)
+        state, ts = jax.tree.map(lambda a, b: jnp.where(ts.done, a, b), fresh, (state, ts))
+        return (state, ts), ts.reward
+
+    def batch_step(carry, key):
+        k_act, k_env = jax.random.split(key)
+        actions = random_actions(k_act, carry[1].avail)  # one draw for the whole batch
+        return jax.vmap(one_step)(carry, jax.random.split(k_env, n_envs), actions)
+
+    def run(key):
+        k0, k1 = jax.random.split(key)
+        carry = jax.vmap(env.reset)(jax.random.split(k0, n_envs))
+        _, rewards = jax.lax.scan(batch_step, carry, jax.random.split(k1, steps))
+        return rewards.sum()
+
+    return jax.jit(run)
+
+
+def measure_batched(env, n_envs: int, min_seconds: float) -> dict:
+    steps = max(64, min(4096, 2_000_000 // max(n_envs, 1)))
+    run = batched_runner(env, n_envs, steps)
+    t = time.perf_counter()
+    run(jax.random.PRNGKey(0)).block_until_ready()
+    compile_s = time.perf_counter() - t
+    reps, elapsed = 0, 0.0
+    while elapsed < min_seconds:
+        t = time.perf_counter()
+        run(jax.random.PRNGKey(reps + 1)).block_until_ready()
+        elapsed += time.perf_counter() - t
+        reps += 1
+    return {"mode": "jit+vmap", "n_envs": n_envs, "steps_per_s": reps * steps * n_envs / elapsed,
+            "compile_s": compile_s}
+
+
+def measure_eager(env, min_seconds: float) -> dict:
+    eager = EagerEnv(env, seed=0)
+    rng = np.random.default_rng(0)
+    ts = eager.reset()
+    eager.step(np.zeros(env.num_agents, np.int32))  # compile
+    ts = eager.reset()
+    count, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < min_seconds:
+        actions = np.array([rng.choice(np.flatnonzero(row)) for row in ts.avail], np.int32)
+        ts = eager.step(actions)
+        count += 1
+        if ts.done:
+            ts = eager.reset()
+    return {"mode": "eager", "n_envs": 1, "steps_per_s": count / (time.perf_counter() - t0), "compile_s": None}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("envs", nargs="+")
+    p.add_argument("--batch", type=int, nargs="+", default=[1, 256, 4096])
+    p.add_argument("--seconds", type=float, default=3.0, help="minimum timed seconds per measurement")
+    p.add_argument("--primitive", action="store_true")
+    args = p.parse_args()
+    print(json.dumps({"machine": platform.processor() or platform.machine(), "jax": jax.__version__,
+                      "macmarl": macmarl.__version__, "device": jax.devices()[0].device_kind}))
+    rows = []
+    for name in args.envs:
+        env = make(name, primitive=True) if args.primitive else make(name)
+        results = [measure_eager(env, args.seconds)] + [measure_batched(env, n, args.seconds) for n in args.batch]
+        eager_rate = results[0]["steps_per_s"]
+        for r in results:
+            r.update(env=name, vs_eager=r["steps_per_s"] / eager_rate,
+                     peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+            print(json.dumps(r), flush=True)
+            rows.append(r)
+    print("\n| env | mode | parallel envs | env steps/s | × eager | compile s |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        comp = "" if r["compile_s"] is None else f"{r['compile_s']:.1f}"
+        print(f"| {r['env']} | {r['mode']} | {r['n_envs']} | {r['steps_per_s']:,.0f} | {r['vs_eager']:,.0f} | {comp} |")
+
+
+if __name__ == "__main__":
+    main()

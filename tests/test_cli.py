@@ -1,0 +1,117 @@
+"""The `macmarl` command: tables, JSON, rollouts, renders, training runs and one-line errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from macmarl.cli import main
+
+
+def run(capsys, *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_envs_json_lists_every_registered_env(capsys):
+    code, out, _ = run(capsys, "envs", "--json")
+    assert code == 0
+    rows = {r["name"]: r for r in json.loads(out)["envs"]}
+    assert {"box-pushing-4x4", "box-pushing-30x30"} <= set(rows)
+    bp = rows["box-pushing-6x6"]
+    assert bp["agents"] == 2 and bp["num_actions"] == [8, 8] and bp["obs_sizes"] == [5, 5]
+    assert bp["optimal_return"] == pytest.approx(270.6055, abs=1e-4)
+
+
+def test_envs_table(capsys):
+    code, out, _ = run(capsys, "envs")
+    assert code == 0 and "box-pushing-14x14" in out and "optimal" in out
+
+
+@pytest.mark.parametrize("primitive", [False, True])
+def test_rollout_optimal_reaches_the_spec_optimum(capsys, primitive):
+    argv = ["rollout", "box-pushing-6x6", "--policy", "optimal", "--episodes", "2", "--json"]
+    code, out, _ = run(capsys, *argv, *(["--primitive"] if primitive else []))
+    result = json.loads(out)
+    assert code == 0
+    assert result["mean_return"] == pytest.approx(270.6055, abs=1e-4)
+    assert result["min_return"] == result["max_return"]
+
+
+def test_rollout_random_reports_spread(capsys):
+    code, out, _ = run(capsys, "rollout", "box-pushing-6x6", "--episodes", "64", "--json")
+    result = json.loads(out)
+    assert code == 0 and result["min_return"] < result["mean_return"] < result["max_return"]
+
+
+def test_render_writes_a_gif(capsys, tmp_path):
+    from PIL import Image
+
+    path = tmp_path / "ep.gif"
+    code, out, _ = run(capsys, "render", "box-pushing-6x6", "--policy", "optimal", "--out", str(path))
+    assert code == 0 and "discounted return 270.605" in out
+    with Image.open(path) as gif:
+        assert gif.n_frames == 7  # reset + 6 steps of the optimal episode
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["rollout", "box-pushin-6x6"], "unknown environment 'box-pushin-6x6'. Did you mean 'box-pushing-6x6'"),
+        (["rollout", "box-pushing-7x7"], "Did you mean 'box-pushing-8x8', 'box-pushing-6x6'"),
+        (["train", "box-pushing-6x6", "mac-dec-q", "--set", "horizon=0"], "horizon must be at least 1"),
+        (["train", "box-pushing-6x6", "mac-dec-q", "--set", "sample_episodes=maybe"], "must be true or false"),
+        (["train", "box-pushing-6x6", "mac-dec"], "unknown algorithm 'mac-dec'"),
+        (["train", "box-pushing-6x6", "mac-dec-q", "--set", "lr=fast"], "config field 'lr' must be a number"),
+        (["train", "box-pushing-6x6", "mac-dec-q", "--set", "batch_size=0"], "'batch_size' must be at least 1"),
+        (["train", "box-pushing-6x6", "mac-dec-q", "--set", "gama=0.9"], "unknown config field 'gama'"),
+        (["train", "box-pushing-6x6", "mac-dec-q", "--set", "gamma"], "must look like field=value"),
+        (["train", "box-pushing-6x6", "mac-dec-q", "--config", "nope.yaml"], "config file 'nope.yaml' does not exist"),
+        (["eval", "/nonexistent/run"], "is not a run directory"),
+    ],
+)
+def test_bad_input_is_one_line_naming_the_fix(capsys, argv, message):
+    code, out, err = run(capsys, *argv)
+    assert code == 2
+    assert message in err
+    assert len(err.strip().splitlines()) == 1
+    assert "Traceback" not in err
+
+
+def test_train_eval_render_a_run(capsys, tmp_path):
+    out = tmp_path / "run"
+    code, stdout, _ = run(
+        capsys, "train", "box-pushing-4x4", "mac-dec-q", "--seeds", "2", "--episodes", "20", "--quiet", "--json",
+        "--out", str(out), "--set", "start_train=5", "eval_freq=10", "buffer_size=500", "batch_size=8",
+    )
+    assert code == 0, stdout
+    summary = json.loads(stdout)
+    assert summary["seeds"] == [0, 1] and len(summary["final_eval_return_per_seed"]) == 2
+    for name in ("config.yaml", "metrics.csv", "params_final.msgpack", "params_best.msgpack",
+                 "learning_curve.png", "summary.json"):
+        assert (out / name).is_file(), name
+    rows = list(csv.DictReader((out / "metrics.csv").open()))
+    assert {"seed", "episodes", "env_steps", "eval_return", "wall_s"} <= set(rows[0])
+    assert sorted({int(r["episodes"]) for r in rows}) == [0, 10, 20]
+    code, stdout, _ = run(capsys, "eval", str(out), "--episodes", "1", "--json")
+    assert code == 0
+    evaluated = json.loads(stdout)["eval_return_per_seed"]
+    # deterministic env + greedy policy: re-evaluation equals the run's final evaluation
+    assert evaluated == pytest.approx(summary["final_eval_return_per_seed"], abs=1e-4)
+    code, stdout, _ = run(capsys, "render", str(out), "--out", str(tmp_path / "learned.gif"))
+    assert code == 0 and (tmp_path / "learned.gif").is_file()
+    # the same directory cannot be overwritten by accident
+    code, _, err = run(capsys, "train", "box-pushing-4x4", "mac-dec-q", "--episodes", "10", "--out", str(out))
+    assert code == 2 and "already holds a run" in err
+
+
+def test_corrupt_parameters_are_reported(capsys, tmp_path):
+    out = tmp_path / "run"
+    assert run(capsys, "train", "box-pushing-4x4", "mac-cen-q", "--episodes", "10", "--quiet", "--out", str(out),
+               "--set", "eval_freq=10", "buffer_size=100", "batch_size=4")[0] == 0
+    (out / "params_final.msgpack").write_bytes(b"not msgpack")
+    code, _, err = run(capsys, "eval", str(out))
+    assert code == 2 and "corrupt" in err

@@ -192,3 +192,8 @@ def _draw_header(
     c.d.text((6, 4), f"{env.name}  t={t}  reward={reward:+g}{done}", font=c.font, fill=DARK)
     c.d.text((6, 21), f"arm: {arm}   staged: {sum(int(k >= 0) for k in s['staged'])}/2",
              font=c.font, fill=DARK)
+    x = c.img.width - 112
+    c.d.text((x, 4), "tool types", font=c.small, fill=DARK)
+    for k, colour in enumerate(TOOL_COLOURS):  # legend: swatch and index of each tool type
+        c.d.rectangle([x + 30 * k, 20, x + 10 + 30 * k, 30], fill=colour, outline=DARK)
+        c.d.text((x + 13 + 30 * k, 19), str(k), font=c.small, fill=DARK)

@@ -106,6 +106,13 @@ class Trace:
         return float(np.sum(r * GAMMA ** np.arange(len(r))))
 
 
+def assert_rewards(tr: Trace, special: dict[int, float]) -> None:
+    """Every step costs -0.1 except the listed ones; nothing ends the episode."""
+    want = [special.get(t, -0.1) for t in range(len(tr.ts))]
+    np.testing.assert_allclose(tr.rewards(), want, atol=1e-5)
+    assert not any(bool(t.done) or bool(t.terminal) for t in tr.ts)
+
+
 def play(s: Sim, policy: Any, steps: int) -> Trace:
     state, ts = s.reset(KEY)
     trace = Trace(reset_ts=_np(ts))
@@ -161,6 +168,14 @@ def test_reset_observations_and_state() -> None:
     np.testing.assert_allclose(pts.obs, np.broadcast_to(expected, (3, 32)), atol=1e-6)
 
 
+def test_horizon_truncates_without_terminal() -> None:
+    s = sim("overcooked-a", True)
+    tr = play(s, ScheduledPolicy([[4]] * 3), 201)
+    assert not any(bool(t.done) for t in tr.ts[:199])
+    assert bool(tr.ts[199].done) and not bool(tr.ts[199].terminal)
+    assert float(tr.ts[199].reward) == pytest.approx(-0.1) and float(tr.ts[200].reward) == 0.0
+
+
 # ------------------------------------------------------------- §13 worked scenarios
 def test_s1_tomato_to_board_and_chop() -> None:
     tr = play_queues("overcooked-a", [["down"], ["get tomato", "go to knife 1", "chop"], []], 10)
@@ -175,8 +190,11 @@ def test_s1_tomato_to_board_and_chop() -> None:
     assert [int(tr.st[t].kitchen.chop[TOMATO]) for t in (7, 8, 9)] == [1, 2, 3]
     assert [tr.done(t, 1) for t in (7, 8, 9)] == [False, False, True]
     assert tr.z(9, 1, "tomato")[2] == 1.0 and list(tr.ts[9].cur_mac) == [0, 9, 0]
-    np.testing.assert_allclose(tr.rewards(), [-0.1] * 9 + [9.9], atol=1e-5)
+    assert_rewards(tr, {9: 9.9})
     assert tr.ret(9) == pytest.approx(8.1790, abs=1e-4)
+    # The global state is the unmasked truth: tomato chopped on board 1, all three robots.
+    np.testing.assert_allclose(tr.ts[9].state[:3], [1 / 7, 0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(tr.ts[9].state[19:25] * 7, [2, 2, 1, 1, 5, 2], atol=1e-5)
 
 
 def test_s1_without_clearing_the_corridor_pushes_forever() -> None:
@@ -205,6 +223,7 @@ def test_s2_onion_merged_into_a_carried_plate() -> None:
     assert kit.in_plate[ONION] == 0 and kit.knife[1] == -1 and tr.held(14, 2) == PLATE1
     assert tr.done(14, 2) and tr.z(14, 2, "onion") == (2, 1, 1.0)
     assert tr.z(14, 2, "plate 1") == (2, 1)
+    assert_rewards(tr, {12: 9.9})
     assert tr.ret(14) == pytest.approx(7.4644, abs=1e-4)
 
 
@@ -219,7 +238,7 @@ def test_s3_wrong_delivery_resets_the_food() -> None:
     assert tuple(kit.item_pos[TOMATO]) == (0, 5) and kit.chop[TOMATO] == 0
     assert kit.grid[0, 5] == 3
     assert tr.z(8, 1, "tomato") == (0, 0, 0) and tr.z(8, 1, "delivery") == (3, 0)
-    assert not tr.ts[8].terminal
+    assert_rewards(tr, {8: -5.1})
     assert tr.ret(8) == pytest.approx(-5.4786, abs=1e-4)
 
 
@@ -233,6 +252,7 @@ def test_s4_chopped_food_onto_a_counter_plate() -> None:
     assert not tr.done(19, 1)
     assert tr.held(20, 1) == PLATE1 and tr.done(20, 1)
     assert tr.z(20, 1, "tomato") == (5, 5, 1.0) and tr.z(20, 1, "plate 1") == (5, 5)
+    assert_rewards(tr, {9: 9.9})
     assert tr.ret(20) == pytest.approx(7.2325, abs=1e-4)
 
 
@@ -246,6 +266,7 @@ def test_s5_swap_and_stale_belief() -> None:
     assert tr.held(3, 0) == LETTUCE and tr.done(3, 0)
     assert tr.pos(5, 1) == (1, 1) and not tr.done(5, 1)
     assert tr.st[6].kitchen.knife[0] == TOMATO and tr.done(6, 1)
+    assert_rewards(tr, {})
     assert tr.ret(6) == pytest.approx(-0.6793, abs=1e-4)
 
 
@@ -261,6 +282,7 @@ def test_s6_chop_corner_cases() -> None:
     assert [int(tr.st[t].kitchen.chop[TOMATO]) for t in (8, 9, 10)] == [1, 2, 3]
     assert tr.rewards()[10] == pytest.approx(9.9) and tr.done(10, 1)
     assert tr.ts[11].cur_mac[1] == 9 and tr.done(11, 1) and tr.st[11].last_action[1] == 4
+    assert_rewards(tr, {10: 9.9})
     assert tr.ret(11) == pytest.approx(7.9077, abs=1e-4)
 
 
@@ -288,12 +310,13 @@ def test_s7_map_b_go_to_counter() -> None:
     assert tr.pos(14, 1) == (2, 4) and not tr.done(14, 1)
     assert tr.pos(15, 1) == (2, 4) and tr.done(15, 1) and tr.held(15, 1) == -1
     assert tr.st[15].last_action[1] == 2 and tr.st[15].kitchen.grid[2, 3] == 1
+    assert_rewards(tr, {12: 9.9})
     assert tr.ret(15) == pytest.approx(7.3784, abs=1e-4)
 
 
 def test_s8_primitive_replay_of_the_map_a_schedule() -> None:
     s = sim("overcooked-a", True)
-    plans = [[ "RDLUS".index(c) for c in p] + [4] for p in OPTIMAL_PRIMITIVE["A"]]
+    plans = [["RDLUS".index(c) for c in p] + [4] for p in OPTIMAL_PRIMITIVE["A"]]
     assert ["".join("RDLUS"[a] for a in p[:-1]) for p in plans] == [
         "DRRRRLLLLLLLLULLLRRSSSSSS", "RULLLLLRRRRRDLLLLLLLLRSSS", "RRRRUULLLULLLLLDRUULLDLDL"
     ]  # the strings of §13 S8
@@ -535,7 +558,8 @@ def check_invariants(env: Any, inner: Any, ts: Any, prev: Any, actions: np.ndarr
     assert min(abs(r - (10 * a + 200 * b - 5 * c)) for a in range(4) for b in (0, 1)
                for c in range(4)) < 1e-4  # fmt: skip
     # Memory: boards and delivery never move; each agent knows where it is.
-    np.testing.assert_array_equal(inner.belief_pos[:, 5:8], np.broadcast_to(ENTITY_START[5:8], (3, 3, 2)))
+    fixed = np.broadcast_to(ENTITY_START[5:8], (3, 3, 2))
+    np.testing.assert_array_equal(inner.belief_pos[:, 5:8], fixed)
     for i in range(3):
         np.testing.assert_array_equal(inner.belief_pos[i, 8 + i], kit.agent_pos[i])
     if env.primitive:

@@ -23,9 +23,24 @@ values of every entity (positions /7, chop status /3, task one-hot), identical f
 (what the reference would observe with ``obs_radius = 0``). Learners wanting the reference
 critics' input build the joint observation ``Z_0‖Z_1‖Z_2`` from ``obs`` themselves.
 
-Choices where the spec is silent (all unreachable in the macro env, possible in the primitive
-one): when two plates rest on the same counter (a wrong delivery reset a plate onto a cell where
-the other plate lay), an interaction with that cell resolves to the lower-numbered plate.
+Readings of the spec worth knowing:
+
+* Next to a navigation target (§9.3 rule 5) the four checks are applied in sequence, as the
+  reference's independent ``if`` statements are: a get-plate macro carrying a chopped food keeps
+  running (done := false) but still stays when the plate's believed cell is stale.
+* §9.5 "the food at t is unchopped" is read as "the board at t holds an unchopped food"; the two
+  coincide because a knife cell next to the agent is in view, so the belief there is the truth.
+* Interactions are applied before the walking (see :func:`transition`); this gives the same
+  outcome as the spec's interleaved passes.
+* Where the spec is silent (unreachable in the macro env, possible in the primitive one): when
+  two plates rest on one counter (a wrong delivery reset a plate onto the cell where the other
+  plate lay), an interaction with that cell takes the lower-numbered plate.
+* Unseen statuses decay by multiplying with float32(1/3) (the reference divides by 3: equal up
+  to one ulp); coordinates and statuses are encoded by table lookup, so jit and vmap agree
+  bit for bit.
+
+``OvercookedState.last_action`` records the primitive actions applied in the last step (the
+macro env's choice of moves), for rendering and for deriving primitive plans from macro runs.
 """
 
 from __future__ import annotations

@@ -3,10 +3,12 @@
 The reference planner is an A* search whose frontier is a binary min-heap; the move it returns
 depends on the heap's exact tie-breaking, so this module reproduces that heap operation by
 operation instead of substituting a BFS (which would pick different moves among equally short
-paths). Everything has a fixed size: a heap array of :data:`CAPACITY` packed nodes, sift loops
-unrolled to the heap's depth, and a ``lax.while_loop`` that pops at most one node per passable
-cell (≤ 25 iterations on the 7x7 kitchens). It jits and vmaps; under ``vmap`` the loop runs
-until the slowest planner of the batch has finished.
+paths). Everything has a fixed size: a heap array of :data:`CAPACITY` packed nodes; each sift
+gathers and scatters one root-to-leaf path (at most :data:`_DEPTH` + 1 slots); a
+``lax.while_loop`` pops at most one node per passable cell (≤ 25 iterations on the 7x7
+kitchens) and expands its four neighbours in a ``fori_loop``. It jits and vmaps; under ``vmap``
+the loop runs until the slowest planner of the batch has finished. Tests check it against a
+direct ``heapq`` transcription of §9.4 on random maps.
 
 A node is packed into one int32: ``key << 14 | g << 8 | cell << 2 | first_move`` with
 ``key = 2 * f + flag``. "a precedes b" (a.f < b.f, or equal f and a.flag <= b.flag, ties count
@@ -24,7 +26,7 @@ Array = jax.Array
 SIZE = 7
 CELLS = SIZE * SIZE
 CAPACITY = 32  # > the 26 nodes a 7x7 kitchen can ever push (25 floor cells + start)
-_DEPTH = 5  # sift iterations: enough for any path from a leaf of a 32-slot heap to its root
+_DEPTH = 5  # levels below the root in a 32-slot heap
 STAY = 4
 FLOOR, AGENT = 0, 2
 
@@ -62,10 +64,6 @@ def _sift_up(heap: Array, path: Array, node: Array) -> Array:
     shifted = jnp.concatenate([vals[1:], vals[-1:]])
     new = jnp.where(levels < lift, shifted, jnp.where(levels == lift, node, vals))
     return heap.at[path].set(new, mode="drop")
-
-
-def _push(heap: Array, size: Array, node: Array) -> tuple[Array, Array]:
-    return _sift_up(heap, _ancestors(size), node), size + 1
 
 
 def _pop(heap: Array, size: Array) -> tuple[Array, Array, Array]:
@@ -131,9 +129,9 @@ def navigate(belief_map: Array, start: Array, target: Array, active: Array = Tru
             fresh = ~found & ~visited[nb]
             push = fresh & passable[nb]
             node = _pack(2 * (g + 1 + h[nb]) + flag[nb], g + 1, nb, move)
-            pheap, psize = _push(heap, size, node)
-            heap = jnp.where(push, pheap, heap)
-            size = jnp.where(push, psize, size)
+            # A skipped push scatters only to the dropped slot, so no whole-heap select.
+            heap = _sift_up(heap, jnp.where(push, _ancestors(size), CAPACITY), node)
+            size = size + push
             visited = visited.at[nb].set(visited[nb] | push)
             hit = fresh & (nb == tcell)
             return heap, size, visited, found | hit, jnp.where(hit, move, result)

@@ -126,6 +126,7 @@ def draw_kitchen(inner: Any, layout: np.ndarray, env_state: Any) -> np.ndarray:
             _draw_item(draw, int(kit.held[i]), cx + CELL * 0.2, cy + CELL * 0.2, CELL * 0.18, inner)
     step = int(np.asarray(env_state.time))
     reward = float(np.asarray(env_state.timestep.reward))
-    status = f"t={step}  r={reward:+.1f}" + ("  served!" if bool(env_state.timestep.terminal) else "")
+    served = "  served!" if bool(env_state.timestep.terminal) else ""
+    status = f"t={step}  r={reward:+.1f}{served}"
     draw.text((6, SIZE * CELL + 4), status, fill=TEXT_RGB)
     return np.asarray(img, np.uint8)

@@ -216,7 +216,11 @@ def test_scenario_2_search_pass_deliver() -> None:
     assert tr.done_times(0)[:2] == [10, 17]
     assert tr.reward[17] == 99 and tr.robot_obs(17, 0, 18) == bits("10000|1000 0000|000|00")
     assert tr.inner[17].subtask[0] == 0 and tr.inner[17].tau[0] == 10
-    assert tr.reward[1:20].sum() == 81
+    assert tr.reward[1:20].sum() == 81 and not tr.done.any()
+    assert tr.cur_mac[7].tolist() == [GT, TR, P0] and tr.cur_mac[11].tolist() == [W0, TR, WAIT]
+    # global state (§11): tool 0 in the arm's hand while the pass runs, arm progress 2/4 at t=8
+    np.testing.assert_allclose(tr.state[8][12:19], [1, 0, 0, 1, 0, 0, 0.5])
+    np.testing.assert_allclose(tr.state[10][6:19], [1, 0, 0] + [0] * 10)
 
 
 def test_scenario_3_pass_to_absent_robot() -> None:
@@ -261,6 +265,8 @@ def test_scenario_7_reissue_exhaustion_double_carry() -> None:
     tr = run(eager_env("a"), [[GT, GT, GT, W0, W1], [TR], [S0, S0, P0, P0, S0, WAIT]],
              steps=29)
     assert tr.done_times(0) == [13, 16, 20, 27, 29]
+    assert tr.cur_mac[13].tolist() == [GT, TR, P0] and tr.cur_mac[14].tolist() == [GT, TR, P0]
+    assert tr.cur_mac[21].tolist() == [W0, TR, S0]
     assert tr.inner[16].basket[0].tolist() == [1, 0, 0]
     assert tr.robot_obs(20, 0, 18) == bits("00010|0000 0000|200|00")
     assert tr.done_times(2)[4] == 26 and tr.inner[26].found.tolist() == [2, 0, 0]
@@ -731,24 +737,17 @@ def test_invariants_on_the_best_random_episodes(scenario: str) -> None:
     """The picked random episodes (with the batch's best return, i.e. the most passes and
     deliveries), from the vmapped run."""
     ro = rollouts(scenario)
-    env = batched(scenario)[0]
-    reset_inner = jax.tree.map(lambda x: np.asarray(x)[0], batched(scenario)[1](KEYS)[0].inner)
+    env, reset, _ = batched(scenario)
+    reset_state, reset_ts = reset(KEYS)
+    first = {f: np.asarray(getattr(reset_ts, f))[0] for f in TRACE_FIELDS}
+    reset_inner = jax.tree.map(lambda x: np.asarray(x)[0], reset_state.inner)
     assert ro.best in ro.picked
     for j in range(len(ro.picked)):
         pts = {f: ro.picked_ts[f][:, j] for f in TRACE_FIELDS}
         end = int(np.argmax(pts["done"])) + 1
-        first = {f: np.zeros_like(v[0]) for f, v in pts.items()}
-        first["mac_done"] = np.ones_like(pts["mac_done"][0])
-        first["obs"] = reset_obs(env)
         tr = Trace(*(np.concatenate([first[f][None], pts[f][:end]]) for f in TRACE_FIELDS),
                    [reset_inner] + [jax.tree.map(lambda x: x[j], i) for i in ro.picked_inner[:end]])
         check_invariants(tr, env)
-
-
-def reset_obs(env: Warehouse) -> np.ndarray:
-    obs = np.zeros((env.num_agents, env.max_obs), np.float32)
-    obs[: env.num_robots, env.num_humans + 2] = 1.0
-    return obs
 
 
 # ----------------------------------------------------------------------------- render

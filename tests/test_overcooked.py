@@ -27,6 +27,7 @@ from macmarl.envs.overcooked import (
     OPTIMAL_PRIMITIVE,
     initial_grid,
     static_layout,
+    transition,
 )
 from macmarl.envs.overcooked_nav import navigate
 from macmarl.envs.policies import ScheduledPolicy
@@ -174,6 +175,100 @@ def test_horizon_truncates_without_terminal() -> None:
     assert not any(bool(t.done) for t in tr.ts[:199])
     assert bool(tr.ts[199].done) and not bool(tr.ts[199].terminal)
     assert float(tr.ts[199].reward) == pytest.approx(-0.1) and float(tr.ts[200].reward) == 0.0
+
+
+# ------------------------------------------------------------- §5 primitive transition
+@functools.cache
+def jit_transition() -> Any:
+    return jax.jit(transition)
+
+
+def kitchen(agents: list, held: tuple = (-1, -1, -1), moves: dict | None = None, **fields: Any):
+    """Map A's reset kitchen with agents at ``agents`` holding ``held``, items moved to
+    ``moves = {item: cell}`` (G follows, boards keep code 6), and raw field overrides."""
+    kit = _np(sim("overcooked-a", True).reset(KEY)[0].inner.kitchen)
+    grid = np.where(kit.grid == 2, 0, kit.grid)
+    item_pos = np.array(kit.item_pos)
+
+    def relocate(item: int, cell: tuple, code: int) -> None:
+        grid[tuple(item_pos[item])] = 1
+        item_pos[item] = cell
+        if grid[cell] != 6:
+            grid[cell] = code
+
+    for item, cell in (moves or {}).items():
+        relocate(item, cell, int(ENTITY_CODE[item]))
+    for i, cell in enumerate(agents):
+        if held[i] >= 0:
+            relocate(held[i], cell, 2)
+        grid[cell] = 2
+    values = dict(grid=grid, agent_pos=agents, held=held, item_pos=item_pos, **fields)
+    return kit.replace(**{k: jnp.asarray(np.asarray(v), jnp.int32) for k, v in values.items()})
+
+
+def apply(kit: Any, actions: str) -> tuple[Any, float, bool]:
+    new, reward, served = jit_transition()(kit, jnp.array(["RDLUS".index(a) for a in actions]))
+    return _np(new), float(reward), bool(served)
+
+
+@pytest.mark.parametrize(
+    "agents,actions,after",
+    [
+        ([(3, 2), (3, 4), (5, 5)], "RLS", [(3, 3), (3, 4), (5, 5)]),  # same cell: lower index wins
+        ([(3, 4), (3, 2), (5, 5)], "LRS", [(3, 3), (3, 2), (5, 5)]),
+        ([(3, 2), (3, 3), (5, 5)], "RRS", [(3, 3), (3, 4), (5, 5)]),  # follows the leader
+        ([(3, 3), (3, 2), (5, 5)], "RRS", [(3, 4), (3, 3), (5, 5)]),
+        ([(3, 1), (3, 2), (3, 3)], "RRR", [(3, 2), (3, 3), (3, 4)]),  # a chain needs 3 passes
+        ([(3, 2), (3, 3), (5, 5)], "RLS", [(3, 3), (3, 2), (5, 5)]),  # head-on swap
+        ([(3, 2), (3, 3), (5, 5)], "RSS", [(3, 2), (3, 3), (5, 5)]),  # pushing a stayer
+        ([(3, 1), (2, 1), (1, 1)], "UUU", [(3, 1), (2, 1), (1, 1)]),  # head bumps a counter
+        ([(1, 1), (2, 1), (3, 1)], "DDD", [(2, 1), (3, 1), (4, 1)]),  # the column follows
+    ],
+)
+def test_transition_move_resolution(agents: list, actions: str, after: list) -> None:
+    new, reward, _ = apply(kitchen(agents), actions)
+    assert [tuple(p) for p in new.agent_pos] == after and reward == pytest.approx(-0.1)
+    assert sorted(map(tuple, np.argwhere(new.grid == 2))) == sorted(after)
+
+
+def test_transition_interactions() -> None:
+    far = [(5, 2), (5, 4)]
+    # A held plate takes a chopped food from a counter; the counter becomes plain.
+    kit = kitchen([(4, 1), *far], (PLATE1, -1, -1), {TOMATO: (4, 0)}, chop=[3, 0, 0])
+    new, r, _ = apply(kit, "LSS")
+    assert new.in_plate[TOMATO] == 0 and new.grid[4, 0] == 1 and tuple(new.item_pos[0]) == (4, 1)
+    # A chopped food in hand meets a plate on a board: the agent takes the plate, food inside.
+    kit = kitchen([(1, 1), *far], (TOMATO, -1, -1), {PLATE2: (1, 0)}, chop=[3, 0, 0],
+                  knife=[PLATE2, -1])  # fmt: skip
+    new, r, _ = apply(kit, "LSS")
+    assert new.held[0] == PLATE2 and new.in_plate[TOMATO] == 1 and new.knife[0] == -1
+    # Wrong delivery of a plate with one food: both go home, the food unchopped; -5.
+    kit = kitchen([(3, 1), *far], (PLATE1, -1, -1), {TOMATO: (3, 1)}, chop=[3, 0, 0],
+                  in_plate=[0, -1, -1])  # fmt: skip
+    new, r, served = apply(kit, "LSS")
+    assert r == pytest.approx(-5.1) and not served and new.held[0] == -1
+    assert tuple(new.item_pos[PLATE1]) == (5, 6) and tuple(new.item_pos[TOMATO]) == (0, 5)
+    assert new.grid[5, 6] == 5 and new.grid[0, 5] == 3 and new.chop[0] == 0
+    assert new.in_plate[0] == -1
+    # An empty plate delivered: -5 and back home.
+    new, r, _ = apply(kitchen([(3, 1), *far], (PLATE2, -1, -1)), "LSS")
+    assert r == pytest.approx(-5.1) and tuple(new.item_pos[PLATE2]) == (6, 5)
+    assert new.grid[6, 5] == 5
+    # The salad: +200, the plate stays on the delivery cell.
+    kit = kitchen([(3, 1), *far], (PLATE1, -1, -1), {0: (3, 1), 1: (3, 1), 2: (3, 1)},
+                  chop=[3, 3, 3], in_plate=[0, 0, 0])  # fmt: skip
+    new, r, served = apply(kit, "LSS")
+    assert r == pytest.approx(199.9) and served and tuple(new.item_pos[PLATE1]) == (3, 0)
+    assert new.grid[3, 0] == 7
+    # Two chops completing in one step: 19.9.
+    kit = kitchen([(1, 1), (2, 1), (5, 5)], moves={TOMATO: (1, 0), ONION: (2, 0)},
+                  chop=[2, 0, 2], knife=[TOMATO, ONION])  # fmt: skip
+    new, r, _ = apply(kit, "LLS")
+    assert r == pytest.approx(19.9) and list(new.chop) == [3, 0, 3]
+    # An unchopped food or a plate against a counter plate: nothing happens.
+    kit = kitchen([(4, 5), *far], (LETTUCE, -1, -1), {PLATE1: (4, 6)})
+    new, r, _ = apply(kit, "RSS")
+    assert new.held[0] == LETTUCE and new.in_plate[LETTUCE] == -1
 
 
 # ------------------------------------------------------------- §13 worked scenarios

@@ -1,0 +1,27 @@
+# Primitive-action CAC (BP-v0, ref cac.sh) on Box Pushing 6x6: the reference script cell of spec section 11.
+gamma: 0.98
+total_episodes: 40000
+actor_lr: 0.0005
+critic_lr: 0.001
+train_freq: 8
+n_envs: 8
+c_target_update_freq: 128
+n_step_td: 5
+c_train_iteration: 1
+eps_start: 1.0
+eps_end: 0.01
+eps_stable_at: 4000
+entropy_coef: 0.0
+critic_input: history
+pg_weight: end
+cac_conditional_logprob: false
+actor_mlp: 32
+actor_gru: 32
+actor_head: 32
+critic_mlp: 32
+critic_gru: 32
+critic_head: 32
+critic_mid: 32
+eval_freq: 100
+eval_episodes: 10
+primitive: true

@@ -58,6 +58,10 @@ ALGOS: dict[str, AlgoEntry] = {
     "mac-cen-q": _VALUE,
     "mac-dec-ddrqn": _VALUE,
     "parallel-mac-dec-ddrqn": _VALUE,
+    "mac-iac": AlgoEntry("macmarl.algos.actor_critic", "ActorCriticConfig"),
+    "mac-cac": AlgoEntry("macmarl.algos.actor_critic", "ActorCriticConfig"),
+    "naive-mac-iacc": AlgoEntry("macmarl.algos.actor_critic", "ActorCriticConfig"),
+    "mac-iaicc": AlgoEntry("macmarl.algos.actor_critic", "ActorCriticConfig"),
 }
 
 

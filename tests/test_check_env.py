@@ -51,6 +51,16 @@ def test_broken_envs_are_named(env, fault):
         check_env(env)
 
 
+REPRESENTATIVE = [("box-pushing-6x6", False), ("box-pushing-14x14", True), ("overcooked-b", False),
+                  ("overcooked-a", True), ("warehouse-a", False), ("warehouse-d", False)]
+
+
+@pytest.mark.parametrize("name, primitive", REPRESENTATIVE)
+def test_representative_envs_pass(name, primitive):
+    check_env(make(name, primitive=True) if primitive else make(name), episodes=2)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name", names())
-def test_registered_envs_pass(name):
+def test_every_registered_env_passes(name):
     check_env(make(name), episodes=2)

@@ -187,6 +187,8 @@ class ValueBased:
     carry0: Any  # the acting policy's initial carry (hidden states)
     iteration_episodes: int
     loss_terms: Callable[[ValueState, dict], dict]
+    sample_batches: Callable[[ValueState, Array], tuple[dict, dict]]
+    learn: Callable[[ValueState, dict, dict, Array], ValueState]
     episode_batch: Callable[[Episode], dict]
     behaviour_act: Callable[..., Callable]  # (state, eps, second_env=False) -> act
 
@@ -379,10 +381,14 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
         upd, opt = tx.update(grads, learner.opt, learner.params)
         return learner.replace(params=optax.apply_updates(learner.params, upd), opt=opt), loss
 
-    def train_event(s: ValueState, key: Array, h: Array) -> ValueState:
-        """One gradient iteration of the method (the masked pseudocode of spec §10.x)."""
+    def sample_batches(s: ValueState, key: Array) -> tuple[dict, dict]:
+        """The batch of this gradient iteration, and Parallel's batch from the dec-env buffer."""
         k1, k2 = jax.random.split(key)
         batch = sample(s.buffer, k1)
+        return batch, sample(s.dec_buffer, k2) if parallel else batch
+
+    def learn(s: ValueState, batch: dict, dec_batch: dict, h: Array) -> ValueState:
+        """One gradient iteration of the method on sampled batches (spec §10.x pseudocode)."""
         dec, cen = s.dec, s.cen
         loss_dec = loss_cen = jnp.zeros(())
         if cfg.algo == "mac-dec-q":
@@ -391,10 +397,12 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
             cen, loss_cen = cen_step(cen, batch, h)
         else:
             cen, loss_cen = cen_step(cen, batch, 1.0)  # no hysteresis on the centralized loss
-            dec_batch = sample(s.dec_buffer, k2) if parallel else batch
             best = split_joint(cen_next_argmax(cen.params, dec_batch), num_actions)  # [B, W, N]
             dec, loss_dec = dec_step(dec, dec_batch, best, h)
         return s.replace(dec=dec, cen=cen, updates=s.updates + 1, loss=jnp.stack([loss_dec, loss_cen]))
+
+    def train_event(s: ValueState, key: Array, h: Array) -> ValueState:
+        return learn(s, *sample_batches(s, key), h)
 
     # --------------------------------------------------------------- init & update
     def init(key: Array) -> ValueState:
@@ -465,6 +473,7 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
     return ValueBased(cfg=cfg, env=env, init=init, update=update, evaluate=evaluate,
                       greedy_act=greedy_act, carry0=carry0, iteration_episodes=cfg.n_envs,
                       loss_terms=loss_terms, episode_batch=episode_batch,
+                      sample_batches=sample_batches, learn=learn,
                       behaviour_act=lambda s, eps, second_env=False: make_act(
                           s, eps, second_mode if second_env else main_mode, greedy=False))
 

@@ -1,0 +1,21 @@
+# Mac-Cen-Q on Overcooked map B: the reference script row of spec algorithms.md section 11 (128/128/64/64 net).
+gamma: 0.99
+n_envs: 1
+sample_episodes: true
+target_update_freq: 5000
+eps_end: 0.05
+eps_decay_episodes: 20000
+history_explore: true
+eval_freq: 100
+eval_episodes: 1
+total_episodes: 100000
+train_freq: 64
+init_h: 1.0
+end_h: 1.0
+batch_size: 64
+buffer_size: 500
+start_train: 500
+lr: 0.0001
+cen_mlp: 128
+cen_gru: 64
+cen_head: 64

@@ -1,0 +1,22 @@
+# Mac-Cen-Q on warehouse-a: the reference script row 'WH A' of spec algorithms.md section 11 (script label A = warehouse-a).
+gamma: 1.0
+n_envs: 1
+sample_episodes: true
+target_update_freq: 5000
+eps_end: 0.05
+eps_decay_episodes: 10000
+history_explore: false
+eval_freq: 100
+eval_episodes: 1
+batch_size: 64
+total_episodes: 40000
+train_freq: 128
+buffer_size: 2000
+start_train: 2000
+lr: 0.0001
+dynamic_h: true
+init_h: 1.0
+end_h: 1.0
+cen_mlp: 32
+cen_gru: 64
+cen_head: 32

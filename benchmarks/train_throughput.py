@@ -57,7 +57,7 @@ def measure(env_name: str, algo: str, n_seeds: int, chunk: int, chunks: int) -> 
     batches = jax.jit(jax.vmap(vb.sample_batches))(state, jax.vmap(lambda k: jax.random.fold_in(k, 9))(keys))
     h = jax.vmap(lambda e: hysteresis(cfg, e))(state.episodes)
     learn = jax.jit(jax.vmap(vb.learn))
-    _, learn_s = timed(learn, state, *batches, h, reps=20)
+    _, learn_s = timed(learn, state.dec, state.cen, *batches, h, reps=20)
     per_update_in_training = train_s / max(updates / n_seeds, 1)
     return {
         "env": env_name, "algo": algo, "seeds": n_seeds,

@@ -188,7 +188,7 @@ class ValueBased:
     iteration_episodes: int
     loss_terms: Callable[[ValueState, dict], dict]
     sample_batches: Callable[[ValueState, Array], tuple[dict, dict]]
-    learn: Callable[[ValueState, dict, dict, Array], ValueState]
+    learn: Callable[..., tuple]  # (dec, cen, batch, dec_batch, h) -> (dec, cen, losses)
     episode_batch: Callable[[Episode], dict]
     behaviour_act: Callable[..., Callable]  # (state, eps, second_env=False) -> act
 
@@ -387,9 +387,10 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
         batch = sample(s.buffer, k1)
         return batch, sample(s.dec_buffer, k2) if parallel else batch
 
-    def learn(s: ValueState, batch: dict, dec_batch: dict, h: Array) -> ValueState:
-        """One gradient iteration of the method on sampled batches (spec §10.x pseudocode)."""
-        dec, cen = s.dec, s.cen
+    def learn(dec: Learner | None, cen: Learner | None, batch: dict, dec_batch: dict,
+              h: Array) -> tuple[Learner | None, Learner | None, Array]:
+        """One gradient iteration of the method on sampled batches (spec §10.x pseudocode);
+        returns the updated learners and their losses (dec, cen)."""
         loss_dec = loss_cen = jnp.zeros(())
         if cfg.algo == "mac-dec-q":
             dec, loss_dec = dec_step(dec, batch, None, h)
@@ -399,10 +400,7 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
             cen, loss_cen = cen_step(cen, batch, 1.0)  # no hysteresis on the centralized loss
             best = split_joint(cen_next_argmax(cen.params, dec_batch), num_actions)  # [B, W, N]
             dec, loss_dec = dec_step(dec, dec_batch, best, h)
-        return s.replace(dec=dec, cen=cen, updates=s.updates + 1, loss=jnp.stack([loss_dec, loss_cen]))
-
-    def train_event(s: ValueState, key: Array, h: Array) -> ValueState:
-        return learn(s, *sample_batches(s, key), h)
+        return dec, cen, jnp.stack([loss_dec, loss_cen])
 
     # --------------------------------------------------------------- init & update
     def init(key: Array) -> ValueState:
@@ -443,12 +441,17 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
         h = hysteresis(cfg, episodes)
         s = s.replace(buffer=buf, dec_buffer=dec_buf, key=key, env_steps=env_steps, episodes=episodes)
 
-        def body(c: tuple[ValueState, Array, Array]) -> tuple[ValueState, Array, Array]:
-            s, i, k = c
+        # Only the learners travel through the loop: under vmap over seeds a while_loop selects
+        # its whole carry every iteration, and the replay (read-only here) is by far the largest.
+        def body(c: tuple) -> tuple:
+            dec, cen, loss, i, k = c
             k, sub = jax.random.split(k)
-            return train_event(s, sub, h), i + 1, k
+            dec, cen, loss = learn(dec, cen, *sample_batches(s, sub), h)
+            return dec, cen, loss, i + 1, k
 
-        s, _, _ = jax.lax.while_loop(lambda c: c[1] < due, body, (s, jnp.zeros((), jnp.int32), k_train))
+        init = (s.dec, s.cen, s.loss, jnp.zeros((), jnp.int32), k_train)
+        dec, cen, loss, done_updates, _ = jax.lax.while_loop(lambda c: c[3] < due, body, init)
+        s = s.replace(dec=dec, cen=cen, loss=loss, updates=s.updates + done_updates)
         copy = env_steps // cfg.target_update_freq > (env_steps - steps) // cfg.target_update_freq
         refresh = lambda l: None if l is None else l.replace(  # noqa: E731
             target=jax.tree.map(lambda p, t: jnp.where(copy, p, t), l.params, l.target))

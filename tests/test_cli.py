@@ -81,14 +81,24 @@ def test_bad_input_is_one_line_naming_the_fix(capsys, argv, message):
     assert "Traceback" not in err
 
 
-def test_train_eval_render_a_run(capsys, tmp_path):
-    out = tmp_path / "run"
-    code, stdout, _ = run(
-        capsys, "train", "box-pushing-4x4", "mac-dec-q", "--seeds", "2", "--episodes", "20", "--quiet", "--json",
-        "--out", str(out), "--set", "start_train=5", "eval_freq=10", "buffer_size=500", "batch_size=8",
-    )
-    assert code == 0, stdout
-    summary = json.loads(stdout)
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory):
+    """One short two-seed training run, shared by the tests below (compiling is the slow part)."""
+    out = tmp_path_factory.mktemp("cli") / "run"
+    argv = ["train", "box-pushing-4x4", "mac-dec-q", "--seeds", "2", "--episodes", "20", "--quiet", "--json",
+            "--out", str(out), "--set", "start_train=5", "eval_freq=10", "buffer_size=500", "batch_size=8"]
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(argv)
+    assert code == 0, buf.getvalue()
+    return out, json.loads(buf.getvalue())
+
+
+def test_train_writes_a_complete_run_directory(trained_run):
+    out, summary = trained_run
     assert summary["seeds"] == [0, 1] and len(summary["final_eval_return_per_seed"]) == 2
     for name in ("config.yaml", "metrics.csv", "params_final.msgpack", "params_best.msgpack",
                  "learning_curve.png", "summary.json"):
@@ -96,6 +106,11 @@ def test_train_eval_render_a_run(capsys, tmp_path):
     rows = list(csv.DictReader((out / "metrics.csv").open()))
     assert {"seed", "episodes", "env_steps", "eval_return", "wall_s"} <= set(rows[0])
     assert sorted({int(r["episodes"]) for r in rows}) == [0, 10, 20]
+    assert not list(out.glob(".*")), "temporary files left behind"
+
+
+def test_eval_and_render_use_the_trained_run(capsys, trained_run, tmp_path):
+    out, summary = trained_run
     code, stdout, _ = run(capsys, "eval", str(out), "--episodes", "1", "--json")
     assert code == 0
     evaluated = json.loads(stdout)["eval_return_per_seed"]
@@ -103,15 +118,22 @@ def test_train_eval_render_a_run(capsys, tmp_path):
     assert evaluated == pytest.approx(summary["final_eval_return_per_seed"], abs=1e-4)
     code, stdout, _ = run(capsys, "render", str(out), "--out", str(tmp_path / "learned.gif"))
     assert code == 0 and (tmp_path / "learned.gif").is_file()
-    # the same directory cannot be overwritten by accident
+
+
+def test_a_run_directory_is_never_overwritten(capsys, trained_run):
+    out, _ = trained_run
     code, _, err = run(capsys, "train", "box-pushing-4x4", "mac-dec-q", "--episodes", "10", "--out", str(out))
     assert code == 2 and "already holds a run" in err
 
 
-def test_corrupt_parameters_are_reported(capsys, tmp_path):
-    out = tmp_path / "run"
-    assert run(capsys, "train", "box-pushing-4x4", "mac-cen-q", "--episodes", "10", "--quiet", "--out", str(out),
-               "--set", "eval_freq=10", "buffer_size=100", "batch_size=4")[0] == 0
-    (out / "params_final.msgpack").write_bytes(b"not msgpack")
-    code, _, err = run(capsys, "eval", str(out))
-    assert code == 2 and "corrupt" in err
+def test_corrupt_parameters_are_reported(capsys, trained_run, tmp_path):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(trained_run[0], copy)
+    (copy / "params_final.msgpack").write_bytes(b"not msgpack")
+    code, _, err = run(capsys, "eval", str(copy))
+    assert code == 2 and "corrupt" in err and len(err.strip().splitlines()) == 1
+    (copy / "config.yaml").write_text("- just a list")
+    code, _, err = run(capsys, "eval", str(copy))
+    assert code == 2 and "config.yaml is corrupt" in err

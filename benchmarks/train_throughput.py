@@ -26,11 +26,14 @@ from macmarl.experiment import make_env, resolve_config
 
 
 def timed(f, *args, reps: int = 1):
+    """Fastest of ``reps`` calls after a warm-up (the minimum is the least disturbed by load)."""
     out = jax.block_until_ready(f(*args))
-    t = time.perf_counter()
+    best = float("inf")
     for _ in range(reps):
+        t = time.perf_counter()
         out = jax.block_until_ready(f(*args))
-    return out, (time.perf_counter() - t) / reps
+        best = min(best, time.perf_counter() - t)
+    return out, best
 
 
 def measure(env_name: str, algo: str, n_seeds: int, chunk: int, chunks: int) -> dict:
@@ -46,24 +49,28 @@ def measure(env_name: str, algo: str, n_seeds: int, chunk: int, chunks: int) -> 
     t = time.perf_counter()
     state, _ = jax.block_until_ready(update(state))  # compiles, then the first trained chunk
     compile_s = time.perf_counter() - t
-    steps0, upd0 = np.asarray(state.env_steps).sum(), np.asarray(state.updates).sum()
-    t = time.perf_counter()
+    # the fastest chunk: its env steps and gradient iterations (a chunk's work varies a little)
+    train_s, steps, updates = float("inf"), 0, 0
     for _ in range(chunks):
+        steps0, upd0 = np.asarray(state.env_steps).sum(), np.asarray(state.updates).sum()
+        t = time.perf_counter()
         state, _ = jax.block_until_ready(update(state))
-    train_s = time.perf_counter() - t
-    steps = np.asarray(state.env_steps).sum() - steps0
-    updates = np.asarray(state.updates).sum() - upd0
+        dt = time.perf_counter() - t
+        if dt < train_s:
+            train_s = dt
+            steps = np.asarray(state.env_steps).sum() - steps0
+            updates = np.asarray(state.updates).sum() - upd0
 
     batches = jax.jit(jax.vmap(vb.sample_batches))(state, jax.vmap(lambda k: jax.random.fold_in(k, 9))(keys))
     h = jax.vmap(lambda e: hysteresis(cfg, e))(state.episodes)
     learn = jax.jit(jax.vmap(vb.learn))
-    _, learn_s = timed(learn, state.dec, state.cen, *batches, h, reps=20)
+    _, learn_s = timed(learn, state.dec, state.cen, *batches, h, reps=30)
     per_update_in_training = train_s / max(updates / n_seeds, 1)
     return {
         "env": env_name, "algo": algo, "seeds": n_seeds,
         "env_steps_per_s": steps / train_s,
         "env_steps_per_s_per_seed": steps / train_s / n_seeds,
-        "episodes_per_s": chunks * chunk * cfg.n_envs * n_seeds / train_s,
+        "episodes_per_s": chunk * cfg.n_envs * n_seeds / train_s,
         "gradient_iterations": int(updates),
         "overhead_vs_pure_update": per_update_in_training / learn_s,
         "pure_update_ms": learn_s * 1e3,

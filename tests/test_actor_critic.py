@@ -102,6 +102,10 @@ def sequence_of(raw: dict, b: int, member: int, seq: str) -> list[int]:
     return [row[member] for row in done] if seq == "agent" else [max(row) for row in done]
 
 
+derive_jit = jax.jit(lambda ep: trajectories.derive_batch(ep.mac_done, ep.reward, ep.valid, ep.terminal, GAMMA))
+build_stream_jit = jax.jit(ac.build_stream, static_argnums=(2, 3, 4))
+
+
 @functools.cache
 def targets_fn(n: int):
     return jax.jit(lambda s, term, boot: ac.n_step_targets(s, term, boot, n))
@@ -111,10 +115,10 @@ def targets_fn(n: int):
 @pytest.mark.parametrize("critic_input", CRITICS)
 def test_critic_targets_advantages_and_masks_match_reference(method, critic_input):
     ep, raw = hand_batch()
-    der = trajectories.derive_batch(ep.mac_done, ep.reward, ep.valid, ep.terminal, GAMMA)
-    (_, _), (hist_inputs, seq) = ac._LAYOUT[method]
+    der = derive_jit(ep)
+    (_, _), (hist_inputs, seq) = ac.LAYOUT[method]
     inputs = "state" if critic_input == "state" else hist_inputs
-    s = ac.build_stream(ep, der, inputs, seq, (3, 3))
+    s = build_stream_jit(ep, der, inputs, seq, (3, 3))
     members = s.loss.shape[0]
     assert members == (2 if seq == "agent" or inputs == "own" else 1)
     rng = np.random.default_rng(1)
@@ -138,8 +142,8 @@ def test_critic_targets_advantages_and_masks_match_reference(method, critic_inpu
 
 def test_iaicc_critic_advances_on_joint_points_but_learns_only_at_own_terminations():
     ep, _ = hand_batch()
-    der = trajectories.derive_batch(ep.mac_done, ep.reward, ep.valid, ep.terminal, GAMMA)
-    s = ac.build_stream(ep, der, "joint", "agent", (3, 3))
+    der = derive_jit(ep)
+    s = build_stream_jit(ep, der, "joint", "agent", (3, 3))
     # spec §2 example: agent 1 ends at 1, 4, 5; agent 2 at 0, 3, 5; joint decision points 0,1,2,4,5
     np.testing.assert_array_equal(np.flatnonzero(np.asarray(s.loss[0, 0])), [1, 4, 5])
     np.testing.assert_array_equal(np.flatnonzero(np.asarray(s.loss[1, 0])), [0, 3, 5])
@@ -147,7 +151,7 @@ def test_iaicc_critic_advances_on_joint_points_but_learns_only_at_own_terminatio
         np.testing.assert_array_equal(np.asarray(s.update[c, 0]).astype(int), [1, 1, 1, 0, 1, 1, 0, 0])
     assert int(s.start[0, 0, 4]) == 2 and int(s.start[1, 0, 3]) == 1  # gathers V at b_i[t]
     # the joint critic of Naive / Mac-CAC learns at every joint termination instead
-    j = ac.build_stream(ep, der, "joint", "joint", (3, 3))
+    j = build_stream_jit(ep, der, "joint", "joint", (3, 3))
     np.testing.assert_array_equal(np.flatnonzero(np.asarray(j.loss[0, 0])), [0, 1, 3, 4, 5])
     # agent i's loss steps are joint loss steps: Naive's joint advantage exists where each actor learns
     assert bool(jnp.all(~s.loss | j.loss))
@@ -233,7 +237,7 @@ def test_cac_sampled_actions_keep_busy_agents_and_follow_the_conditional(toy_cac
 def test_busy_at_decision_on_the_spec_example():
     """busy_at_decision marks the agents still running at each step's joint decision point bJ[t]."""
     ep, _ = hand_batch()
-    der = trajectories.derive_batch(ep.mac_done, ep.reward, ep.valid, ep.terminal, GAMMA)
+    der = derive_jit(ep)
     busy = np.asarray(ac.busy_at_decision(ep, der))[0, :6].astype(int)
     # decision points 0,1,2,4,5 (step 3 belongs to the segment started at 2); new_i from spec §2
     np.testing.assert_array_equal(busy, [[0, 0], [1, 0], [0, 1], [0, 1], [1, 0], [0, 1]])
@@ -248,9 +252,6 @@ CHEAP = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes
 def run_cheap(fn, *args):
     """``jax.jit(fn)(*args)``, compiled with :data:`CHEAP`."""
     return jax.jit(fn).lower(*args).compile(CHEAP)(*args)
-
-
-derive_jit = jax.jit(lambda ep: trajectories.derive_batch(ep.mac_done, ep.reward, ep.valid, ep.terminal, GAMMA))
 
 
 def stack_init(algo: ac.ActorCritic, seeds) -> ac.ACState:
@@ -295,9 +296,9 @@ def test_replay_through_scanned_nets_equals_rollout(method):
     ep, carry = run_cheap(lambda k: jax.vmap(lambda k: run_episode(env, act, carry0, k))(k), keys)
     logs = carry[3]
     der = derive_jit(ep)
-    (a_in, a_seq), (c_in, c_seq) = ac._LAYOUT[method]
-    a_s = ac.build_stream(ep, der, a_in, a_seq, env.num_actions)
-    c_s = ac.build_stream(ep, der, c_in, c_seq, env.num_actions)
+    (a_in, a_seq), (c_in, c_seq) = ac.LAYOUT[method]
+    a_s = build_stream_jit(ep, der, a_in, a_seq, env.num_actions)
+    c_s = build_stream_jit(ep, der, c_in, c_seq, env.num_actions)
     logits, (values, _) = run_cheap(lambda a, c: (algo.actor_logits(state.actor.params, a),
                                                   algo.critic_values(state.critic.params, c)), a_s, c_s)
     valid = np.asarray(ep.valid)
@@ -330,7 +331,7 @@ def test_state_critic_replay_reads_the_state_at_the_start_step():
     ep, carry = run_cheap(lambda k: jax.vmap(lambda k: run_episode(env, act, carry0, k))(k),
                           jax.random.split(jax.random.PRNGKey(4), 4))
     der = derive_jit(ep)
-    c_s = ac.build_stream(ep, der, "state", "agent", env.num_actions)
+    c_s = build_stream_jit(ep, der, "state", "agent", env.num_actions)
     values, _ = algo.critic_values(state.critic.params, c_s)
     pred = np.asarray(ac.at_start(values, c_s.start))
     loss = np.asarray(c_s.loss)
@@ -338,6 +339,70 @@ def test_state_critic_replay_reads_the_state_at_the_start_step():
     want = np.take_along_axis(np.asarray(carry[3]["value"]), start, axis=1)  # acting V_i(s) at b_i[t]
     np.testing.assert_allclose(pred.transpose(1, 2, 0)[loss.transpose(1, 2, 0)],
                                want[loss.transpose(1, 2, 0)], rtol=1e-5, atol=1e-5)
+
+
+# ------------------------------------------------------------------ one update vs reference
+LEARN_CASES = [  # Naive: joint advantage at each agent's own ends; CAC: start-step weight, conditional
+    ("naive-mac-iacc", dict(critic_input="history", n_step_td=3)),
+    ("mac-cac", dict(critic_input="history", n_step_td=0, pg_weight="start", cac_conditional_logprob=True)),
+]
+
+
+@pytest.mark.parametrize("method,extra", LEARN_CASES)
+def test_update_losses_match_reference(method, extra):
+    """The critic and actor losses of one update, recomputed with loops from spec §6 / §10.x on
+    the learning-time net outputs: Σℓ(Ĝ − V[b])²/Σℓ with Ĝ bootstrapped from the target critic,
+    and −Σℓ·γ^t·log π_ε(m|h)·Â/Σℓ with Â from the critic after its step."""
+    eps = 0.3
+    cfg = ac.ActorCriticConfig(algo=method, train_freq=2, n_envs=2, gamma=GAMMA, **extra)
+    algo = ac.make_train(cfg, Workers())
+    state = algo.init(jax.random.PRNGKey(5))
+    ep, raw = hand_batch(2)
+    actor, critic, metrics = run_cheap(lambda s, ep: algo.learn(s.actor, s.critic, ep, jnp.asarray(eps)), state, ep)
+    der = derive_jit(ep)
+    (a_in, a_seq), (c_in, c_seq) = ac.LAYOUT[method]
+    a_s = build_stream_jit(ep, der, a_in, a_seq, (3, 3))
+    c_s = build_stream_jit(ep, der, c_in, c_seq, (3, 3))
+    v_old, _ = algo.critic_values(state.critic.params, c_s)
+    _, boot = algo.critic_values(state.critic.target, c_s)
+    v_new, _ = algo.critic_values(critic.params, c_s)
+    logits = np.asarray(algo.actor_logits(state.actor.params, a_s), np.float64)
+    v_old, boot, v_new = (np.asarray(x, np.float64) for x in (v_old, boot, v_new))
+    joint_critic, joint_actor = c_seq == "joint", a_seq == "joint"
+    c_losses, a_losses = [], []
+    for c in range(v_old.shape[0]):
+        total, count = 0.0, 0
+        for b in range(2):
+            segs = ref_segments(sequence_of(raw, b, c, c_seq), raw["reward"][b], raw["valid"][b], GAMMA)
+            targets = ref_targets(segs, raw["term"][b], boot[c, b].tolist(), cfg.n_step_td)
+            total += sum((targets[e] - v_old[c, b, start]) ** 2 for e, start, _, _ in segs)
+            count += len(segs)
+        c_losses.append(total / count)
+    for a in range(logits.shape[0]):
+        total, count = 0.0, 0
+        for b in range(2):
+            c = 0 if joint_critic else a
+            segs = ref_segments(sequence_of(raw, b, c, c_seq), raw["reward"][b], raw["valid"][b], GAMMA)
+            targets = ref_targets(segs, raw["term"][b], boot[c, b].tolist(), cfg.n_step_td)
+            adv = {e: targets[e] - v_new[c, b, start] for e, start, _, _ in segs}
+            done = raw["done"][b]
+            for e, start, _, _ in ref_segments(sequence_of(raw, b, a, a_seq), raw["reward"][b], raw["valid"][b], GAMMA):
+                m = np.asarray(ep.action[b, e])
+                if joint_actor:
+                    logp = ref_mixture(logits[a, b, e].tolist(), [True] * 9, eps)
+                    new = [[1] * 2 if u == 0 else done[u - 1] for u in range(T)]  # new_j[t]
+                    allowed = [all(new[start][j] or (k // 3, k % 3)[j] == m[j] for j in range(2)) for k in range(9)]
+                    norm = math.log(sum(math.exp(x) for x, ok in zip(logp, allowed) if ok))
+                    lp = logp[3 * m[0] + m[1]] - norm
+                else:
+                    lp = ref_mixture(logits[a, b, e].tolist(), [True] * 3, eps)[m[a]]
+                weight = GAMMA ** (start if cfg.pg_weight == "start" else e)
+                total += -weight * lp * adv[e]
+                count += 1
+        a_losses.append(total / count)
+    assert float(metrics["critic_loss"]) == pytest.approx(np.mean(c_losses), rel=1e-4, abs=1e-5)
+    assert float(metrics["actor_loss"]) == pytest.approx(np.mean(a_losses), rel=1e-4, abs=1e-5)
+    assert not np.allclose(v_new, v_old)  # the advantage really used the updated critic
 
 
 # ------------------------------------------------------------------- updates under jit/vmap
@@ -371,6 +436,50 @@ def test_update_runs_under_jit_vmap_over_seeds(method, critic_input, primitive):
     assert same(second.critic.target, second.critic.params)
     assert not same(second.actor.params, states.actor.params)
     assert not np.array_equal(*np.asarray(jax.tree.leaves(second.actor.params)[0]))  # the seeds differ
+
+
+def test_ref_collection_keeps_the_last_episodes_to_finish():
+    """collect_first_finished against a Python-list runner with the same keys: auto-resetting envs,
+    stop once `count` episodes finished, keep the last `count` (lower env index first per step)."""
+    env, n_envs, count = Workers(horizon=6), 3, 4
+    algo = ac.make_train(ac.ActorCriticConfig(algo="mac-iac", train_freq=count, n_envs=n_envs), env)
+    state = algo.init(jax.random.PRNGKey(0))
+    act = algo.make_act(state.actor.params, jnp.asarray(0.8))
+    key = jax.random.PRNGKey(11)
+    got, steps = run_cheap(lambda k: ac.collect_first_finished(env, act, algo.carry0, k, n_envs, count), key)
+
+    reset = jax.jit(jax.vmap(env.reset))
+    step = jax.jit(lambda k, s, c, ts: (lambda ca: (ca, jax.vmap(env.step)(k[1], s, ca[1])))(
+        jax.vmap(act)(c, ts, k[0])))
+    k_reset, key = jax.random.split(key)
+    states, ts = reset(jax.random.split(k_reset, n_envs))
+    carries = jnp.broadcast_to(algo.carry0, (n_envs, *algo.carry0.shape))
+    running, finished, n_steps = [[] for _ in range(n_envs)], [], 0
+    while len(finished) < count:
+        key, k_act, k_step, k_reset = jax.random.split(key, 4)
+        (carries, _), (new_states, nts) = step((jax.random.split(k_act, n_envs), jax.random.split(k_step, n_envs)),
+                                               states, carries, ts)
+        fresh_states, fresh_ts = reset(jax.random.split(k_reset, n_envs))
+        n_steps += n_envs
+        for e in range(n_envs):
+            running[e].append((np.asarray(ts.obs[e]), np.asarray(nts.cur_mac[e]), float(nts.reward[e])))
+            if bool(nts.done[e]):
+                finished.append(running[e])
+                running[e] = []
+        done = np.asarray(nts.done)[:, None]
+        pick = lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+        states, ts = jax.tree.map(pick, (fresh_states, fresh_ts), (new_states, nts))
+        carries = jnp.where(done[:, :, None], algo.carry0[None], carries)
+    want = finished[-count:]
+    assert int(steps) == n_steps
+    # the FIFO of `count` slots holds the last `count` episodes in rotated order
+    order = [(len(finished) - count + j) % count for j in range(count)]
+    for slot, episode in zip(order, want):
+        length = len(episode)
+        np.testing.assert_array_equal(np.asarray(got.valid[slot]), np.arange(env.horizon) < length)
+        np.testing.assert_allclose(np.asarray(got.obs[slot, :length]), np.stack([o for o, _, _ in episode]))
+        np.testing.assert_array_equal(np.asarray(got.action[slot, :length]), np.stack([a for _, a, _ in episode]))
+        np.testing.assert_allclose(np.asarray(got.reward[slot, :length]), [r for _, _, r in episode])
 
 
 # ------------------------------------------------------------------------ configs & presets

@@ -25,7 +25,12 @@ critic (GRU on ``newJ``, loss on ``ℓ_i``) it is the required gather; for a sta
 One training iteration (spec §8.2): ε from the schedule, ``train_freq`` fresh episodes collected in
 waves of ``n_envs`` parallel envs, one update (``c_train_iteration`` critic steps, then one actor
 step; spec §10.x pseudocode), then the critic targets are copied whenever the episode counter is
-a multiple of ``c_target_update_freq``.
+a multiple of ``c_target_update_freq``. ``ref_collection`` switches to the reference runner's
+batch instead (the last ``train_freq`` episodes to finish among auto-resetting envs, biased
+towards short episodes; spec §12.11 lists it as a deliberate deviation, so it is off by default).
+
+Options the spec lists as unused by every script are left out: TD(λ), soft target updates,
+hysteretic critic/advantage, and the ``obs_last_action`` input.
 """
 
 from __future__ import annotations
@@ -53,7 +58,7 @@ Sequence_ = Literal["agent", "joint"]
 METHODS = ("mac-iac", "mac-cac", "naive-mac-iacc", "mac-iaicc")
 
 # (actor inputs, actor sequence), (critic history inputs, critic sequence) of each method.
-_LAYOUT: dict[str, tuple[tuple[Inputs, Sequence_], tuple[Inputs, Sequence_]]] = {
+LAYOUT: dict[str, tuple[tuple[Inputs, Sequence_], tuple[Inputs, Sequence_]]] = {
     "mac-iac": (("own", "agent"), ("own", "agent")),
     "mac-cac": (("joint", "joint"), ("joint", "joint")),
     "naive-mac-iacc": (("own", "agent"), ("joint", "joint")),
@@ -78,6 +83,7 @@ class ActorCriticConfig:
     clip_value: float | None = None
     train_freq: int = 32  # episodes per update (on-policy batch)
     n_envs: int = 32  # parallel envs; train_freq / n_envs waves per update
+    ref_collection: bool = False  # ref runner's batch: first train_freq episodes to finish (§8.2, §12.11)
     c_train_iteration: int = 1  # critic steps per update
     c_target_update_freq: int = 128  # episodes; hard copy when the episode count is a multiple
     n_step_td: int = 0  # n_step_TD; 0 or 1 = one-step targets
@@ -112,9 +118,11 @@ class ActorCriticConfig:
             require(0.0 <= getattr(self, name) <= 1.0, f"{name} must be in [0, 1], got {getattr(self, name)}")
         require(self.entropy_coef >= 0, f"entropy_coef must be >= 0, got {self.entropy_coef}")
         require(self.horizon is None or self.horizon >= 1, f"horizon must be at least 1, got {self.horizon}")
-        require(self.train_freq % self.n_envs == 0,
+        require(self.ref_collection or self.train_freq % self.n_envs == 0,
                 f"train_freq ({self.train_freq}) must be a multiple of n_envs ({self.n_envs}); "
-                f"episodes are collected in waves of n_envs")
+                f"episodes are collected in waves of n_envs (or set ref_collection=true)")
+        require(not self.ref_collection or self.n_envs <= self.train_freq,
+                f"with ref_collection, n_envs ({self.n_envs}) must not exceed train_freq ({self.train_freq})")
 
 
 @dataclass(frozen=True)
@@ -185,9 +193,10 @@ def restrict(log_probs: Array, allowed: Array) -> Array:
 
 
 def entropy(log_probs: Array, real: Array) -> Array:
-    """Entropy of a log-distribution over its real entries (NaN-safe for −inf entries)."""
-    safe = jnp.where(real, log_probs, 0.0)
-    return -jnp.sum(jnp.where(real, jnp.exp(safe) * safe, 0.0), axis=-1)
+    """Entropy of a log-distribution over its real, non-zero entries (NaN-safe for −inf entries)."""
+    ok = real & (log_probs > -jnp.inf)
+    safe = jnp.where(ok, log_probs, 0.0)
+    return -jnp.sum(jnp.where(ok, jnp.exp(safe) * safe, 0.0), axis=-1)
 
 
 def at_start(values: Array, start: Array) -> Array:
@@ -248,6 +257,61 @@ def busy_at_decision(ep: Episode, der: trajectories.Derived) -> Array:
     return ~new_at_b
 
 
+def _where(cond: Array, a: Any, b: Any) -> Any:
+    """Per-env select between two pytrees whose leaves lead with the env axis."""
+    return jax.tree.map(lambda x, y: jnp.where(cond.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), a, b)
+
+
+def collect_first_finished(env: MacroEnv, act: Callable, carry0: Any, key: Array, n_envs: int,
+                           count: int) -> tuple[Episode, Array]:
+    """The reference runner's batch (spec §8.2, §12.11), kept as an option: ``n_envs`` envs start
+    together and each restarts as soon as its episode ends; stepping stops after the step at which
+    ``count`` episodes have finished, and the batch is the last ``count`` episodes to finish (lower
+    env index first within a step, like the runner's FIFO of ``count`` episodes). Unfinished
+    episodes are dropped, which biases the batch towards short episodes.
+
+    Returns the records ``[count, H, ...]`` and the number of env steps simulated.
+    """
+    H = env.horizon
+    k_reset, key = jax.random.split(key)
+    states, ts = jax.vmap(env.reset)(jax.random.split(k_reset, n_envs))
+    carries = jax.tree.map(lambda x: jnp.broadcast_to(x, (n_envs, *jnp.shape(x))), carry0)
+    empty = lambda lead: Episode(  # noqa: E731
+        obs=jnp.zeros((lead, H, *ts.obs.shape[1:])), next_obs=jnp.zeros((lead, H, *ts.obs.shape[1:])),
+        state=jnp.zeros((lead, H, *ts.state.shape[1:])), next_state=jnp.zeros((lead, H, *ts.state.shape[1:])),
+        action=jnp.zeros((lead, H, *ts.cur_mac.shape[1:]), ts.cur_mac.dtype),
+        mac_done=jnp.zeros((lead, H, *ts.mac_done.shape[1:]), bool), reward=jnp.zeros((lead, H)),
+        terminal=jnp.zeros((lead, H), bool), valid=jnp.zeros((lead, H), bool),
+        avail_next=jnp.zeros((lead, H, *ts.avail.shape[1:]), bool))
+    rows = jnp.arange(n_envs)
+
+    def body(c: tuple) -> tuple:
+        states, ts, carries, t, bufs, out, done, steps, key = c
+        key, k_act, k_step, k_reset = jax.random.split(key, 4)
+        carries, actions = jax.vmap(act)(carries, ts, jax.random.split(k_act, n_envs))
+        states, nts = jax.vmap(env.step)(jax.random.split(k_step, n_envs), states, actions)
+        record = dict(obs=ts.obs, next_obs=nts.obs, state=ts.state, next_state=nts.state, action=nts.cur_mac,
+                      mac_done=nts.mac_done, reward=nts.reward, terminal=nts.terminal,
+                      valid=jnp.ones((n_envs,), bool), avail_next=nts.avail)
+        bufs = bufs.replace(**{k: getattr(bufs, k).at[rows, t].set(v) for k, v in record.items()})
+        finished = nts.done
+        slot = jnp.where(finished, (done + jnp.cumsum(finished) - 1) % count, count)  # FIFO of `count`
+        out = jax.tree.map(lambda o, b: o.at[slot].set(b, mode="drop"), out, bufs)
+        fresh_states, fresh_ts = jax.vmap(env.reset)(jax.random.split(k_reset, n_envs))
+        states, ts = _where(finished, (fresh_states, fresh_ts), (states, nts))
+        carries = _where(finished, jax.tree.map(lambda x: jnp.broadcast_to(x, (n_envs, *jnp.shape(x))), carry0),
+                         carries)
+        bufs = _where(finished, empty(n_envs), bufs)
+        t = jnp.where(finished, 0, t + 1)
+        return (states, ts, carries, t, bufs, out, done + jnp.sum(finished, dtype=jnp.int32),
+                steps + n_envs, key)
+
+    zero = jnp.zeros((), jnp.int32)
+    init = (states, ts, carries, jnp.zeros((n_envs,), jnp.int32), empty(n_envs), empty(count), zero, zero, key)
+    final = jax.lax.while_loop(lambda c: c[6] < count, body, init)
+    return final[5], final[7]
+
+
 # ---------------------------------------------------------------------------------- builder
 @dataclass(frozen=True)
 class ActorCritic:
@@ -285,7 +349,7 @@ def make_train(cfg: ActorCriticConfig, env: MacroEnv) -> ActorCritic:
     N, O, A, S = env.num_agents, env.max_obs, env.max_actions, env.state_size
     num_actions = tuple(env.num_actions)
     J = joint_size(num_actions)
-    (a_inputs, a_seq), (c_hist_inputs, c_seq) = _LAYOUT[cfg.algo]
+    (a_inputs, a_seq), (c_hist_inputs, c_seq) = LAYOUT[cfg.algo]
     c_inputs: Inputs = "state" if cfg.critic_input == "state" else c_hist_inputs
     joint_actor = a_inputs == "joint"
     n_actors = 1 if joint_actor else N
@@ -453,24 +517,30 @@ def make_train(cfg: ActorCriticConfig, env: MacroEnv) -> ActorCritic:
 
     waves = cfg.train_freq // cfg.n_envs
 
-    def collect_round(params: Any, eps: Array, key: Array) -> Episode:
-        """``train_freq`` fresh episodes, ``n_envs`` at a time (§8.2): records ``[train_freq, H, ...]``."""
+    def collect_round(params: Any, eps: Array, key: Array) -> tuple[Episode, Array]:
+        """``train_freq`` episodes for one update, records ``[train_freq, H, ...]``, and the env
+        steps simulated: fresh episodes ``n_envs`` at a time (spec §8.2), or with
+        ``ref_collection`` the reference runner's selection (:func:`collect_first_finished`)."""
         act = make_act(params, eps)
+        if cfg.ref_collection:
+            return collect_first_finished(env, act, carry0, key, cfg.n_envs, cfg.train_freq)
         if waves == 1:
-            return collect(env, act, carry0, key, cfg.n_envs)
-        eps_ = jax.lax.map(lambda k: collect(env, act, carry0, k, cfg.n_envs), jax.random.split(key, waves))
-        return jax.tree.map(lambda x: x.reshape(cfg.train_freq, *x.shape[2:]), eps_)
+            ep = collect(env, act, carry0, key, cfg.n_envs)
+        else:
+            eps_ = jax.lax.map(lambda k: collect(env, act, carry0, k, cfg.n_envs), jax.random.split(key, waves))
+            ep = jax.tree.map(lambda x: x.reshape(cfg.train_freq, *x.shape[2:]), eps_)
+        return ep, jnp.sum(ep.valid).astype(jnp.int32)
 
     def iteration(s: ACState, _: Any) -> tuple[ACState, dict]:
         key, k_col = jax.random.split(s.key)
         eps = epsilon(cfg, s.episodes)
-        ep = collect_round(s.actor.params, eps, k_col)
+        ep, steps = collect_round(s.actor.params, eps, k_col)
         actor, critic, metrics = learn(s.actor, s.critic, ep, eps)
         episodes = s.episodes + cfg.train_freq
         copy = episodes % cfg.c_target_update_freq == 0
         critic = critic.replace(target=jax.tree.map(lambda p, t: jnp.where(copy, p, t), critic.params, critic.target))
         s = s.replace(actor=actor, critic=critic, key=key, episodes=episodes,
-                      env_steps=s.env_steps + jnp.sum(ep.valid).astype(jnp.int32))
+                      env_steps=s.env_steps + steps)
         metrics = {"train_return": jnp.mean(discounted_returns(ep, cfg.gamma)), "epsilon": eps, **metrics}
         return s, metrics
 
@@ -495,11 +565,13 @@ __all__ = [
     "ACState",
     "ActorCritic",
     "ActorCriticConfig",
+    "LAYOUT",
     "METHODS",
     "Stream",
     "at_start",
     "build_stream",
     "busy_at_decision",
+    "collect_first_finished",
     "entropy",
     "epsilon",
     "make_train",

@@ -47,6 +47,7 @@ def label(size: int, algo: str, primitive: bool) -> str:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--first-seed", type=int, default=0, help="seeds are first-seed .. first-seed + seeds - 1")
     p.add_argument("--episodes", type=int, default=40_000)
     p.add_argument("--only", nargs="*", help="labels to run, e.g. 6x6:mac-cac 6x6:mac-iac-primitive")
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
@@ -56,6 +57,8 @@ def main() -> None:
     out = Path(args.out)
     overrides = {"total_episodes": args.episodes, **parse_overrides(args.set)}
     tag = "".join(f"+{k}={v}" for k, v in parse_overrides(args.set).items())
+    tag += f"+seeds{args.first_seed}-{args.first_seed + args.seeds - 1}" if args.first_seed else ""
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
     for size, algo, primitive, bar in RUNS:
         name = label(size, algo, primitive)
         if args.only and name not in args.only:
@@ -64,10 +67,10 @@ def main() -> None:
         cfg = resolve_config(env, algo, overrides=overrides, primitive=primitive)
         optimal = make_env(cfg).optimal_return
         run_dir = out / (name.replace(":", "-") + tag)
-        res = train(cfg, seeds=range(args.seeds), out=run_dir)
+        res = train(cfg, seeds=seeds, out=run_dir)
         final = res.final_returns()
         ratio = final / optimal
-        row = {"run": name + tag, "episodes": args.episodes, "seeds": args.seeds, "optimal": round(optimal, 3),
+        row = {"run": name + tag, "episodes": args.episodes, "seeds": list(seeds), "optimal": round(optimal, 3),
                "final_eval_return": [round(float(x), 3) for x in final], "mean": round(float(final.mean()), 3),
                "fraction_of_optimal": [round(float(x), 3) for x in ratio],
                "best_eval_return": [round(float(x), 3) for x in res.best_return], "wall_s": round(res.wall_s, 1)}

@@ -415,10 +415,12 @@ UPDATE_CASES = [  # each method once with each critic input across the two envs
 
 @pytest.mark.parametrize("method,critic_input,primitive", UPDATE_CASES)
 def test_update_runs_under_jit_vmap_over_seeds(method, critic_input, primitive):
-    env = make("box-pushing-6x6", primitive=primitive, horizon=30)
+    env = make("box-pushing-6x6", primitive=primitive, horizon=10)  # short: compile time dominates
     waves = 2 if (method, primitive) == ("mac-cac", True) else 1  # one case collects in two waves
     cfg = ac.ActorCriticConfig(algo=method, critic_input=critic_input, train_freq=2 * waves, n_envs=2, n_step_td=3,
-                               c_target_update_freq=4 * waves, cac_conditional_logprob=method == "mac-cac" and primitive)
+                               c_target_update_freq=4 * waves,
+                               cac_conditional_logprob=method == "mac-cac" and primitive,
+                               ref_collection=(method, primitive) == ("mac-iac", True))
     algo = ac.make_train(cfg, env)
     states = stack_init(algo, (0, 1))
     update = jax.jit(jax.vmap(lambda s: algo.update(s, 1))).lower(states).compile(CHEAP)
@@ -428,7 +430,8 @@ def test_update_runs_under_jit_vmap_over_seeds(method, critic_input, primitive):
         for name, v in m.items():
             assert v.shape == (2, 1) and np.all(np.isfinite(np.asarray(v))), name
     np.testing.assert_array_equal(np.asarray(second.episodes), [2 * cfg.train_freq] * 2)
-    assert np.all(np.asarray(first.env_steps) > 0) and np.all(np.asarray(second.env_steps) > np.asarray(first.env_steps))
+    assert np.all(np.asarray(first.env_steps) > 0)
+    assert np.all(np.asarray(second.env_steps) > np.asarray(first.env_steps))
     np.testing.assert_allclose(np.asarray(m1["epsilon"]), 1.0)
     same = lambda a, b: all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))  # noqa: E731
     # the critic target is copied once the episode count reaches a multiple of c_target_update_freq

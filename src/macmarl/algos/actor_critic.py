@@ -49,7 +49,8 @@ from macmarl.collect import Episode, collect, discounted_returns
 from macmarl.config import require
 from macmarl.envs.core import MacroEnv, TimeStep
 from macmarl.joint import joint_index, joint_mask, joint_size, split_joint
-from macmarl.networks import NetSizes, RecurrentNet, StateMLP, init_recurrent, init_stacked, recurrent_scan, recurrent_step
+from macmarl.networks import (NetSizes, RecurrentNet, StateMLP, init_recurrent, init_stacked, recurrent_scan,
+                              recurrent_step)
 
 Array = jax.Array
 Inputs = Literal["own", "joint", "state"]

@@ -85,6 +85,11 @@ def collect(env: MacroEnv, act: ActFn, carry0: Any, key: Array, n_envs: int) -> 
     return jax.vmap(run)(jax.random.split(key, n_envs))
 
 
+def mean_return(env: MacroEnv, act: ActFn, carry0: Any, key: Array, episodes: int, gamma: float) -> Array:
+    """Mean discounted return of ``episodes`` episodes of ``act`` (the evaluation of spec §9)."""
+    return jnp.mean(discounted_returns(collect(env, act, carry0, key, episodes), gamma))
+
+
 def discounted_returns(ep: Episode, gamma: float) -> Array:
     """Evaluation metric: ``sum_t gamma^t r_t`` of each episode (padding has reward 0)."""
     t = jnp.arange(ep.reward.shape[-1])

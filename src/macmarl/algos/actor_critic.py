@@ -45,7 +45,7 @@ from flax import struct
 
 from macmarl import trajectories
 from macmarl.algos.value_based import Learner, make_optimizer, take
-from macmarl.collect import Episode, collect, discounted_returns
+from macmarl.collect import Episode, collect, discounted_returns, mean_return
 from macmarl.config import require
 from macmarl.envs.core import MacroEnv, TimeStep
 from macmarl.joint import joint_index, joint_mask, joint_size, split_joint
@@ -539,7 +539,7 @@ def make_train(cfg: ActorCriticConfig, env: MacroEnv) -> ActorCritic:
         actor, critic, metrics = learn(s.actor, s.critic, ep, eps)
         episodes = s.episodes + cfg.train_freq
         copy = episodes % cfg.c_target_update_freq == 0
-        critic = critic.replace(target=jax.tree.map(lambda p, t: jnp.where(copy, p, t), critic.params, critic.target))
+        critic = critic.copy_target(copy)
         s = s.replace(actor=actor, critic=critic, key=key, episodes=episodes,
                       env_steps=s.env_steps + steps)
         metrics = {"train_return": jnp.mean(discounted_returns(ep, cfg.gamma)), "epsilon": eps, **metrics}
@@ -551,8 +551,7 @@ def make_train(cfg: ActorCriticConfig, env: MacroEnv) -> ActorCritic:
 
     def evaluate(s: ACState, key: Array) -> Array:
         """Mean discounted return of ``eval_episodes`` episodes sampled from π (ε = 0; §9)."""
-        ep = collect(env, greedy_act(s), carry0, key, cfg.eval_episodes)
-        return jnp.mean(discounted_returns(ep, cfg.gamma))
+        return mean_return(env, greedy_act(s), carry0, key, cfg.eval_episodes, cfg.gamma)
 
     return ActorCritic(
         cfg=cfg, env=env, init=init, update=update, evaluate=evaluate, greedy_act=greedy_act, carry0=carry0,

@@ -26,7 +26,7 @@ import optax
 from flax import struct
 
 from macmarl import buffers, trajectories
-from macmarl.collect import Episode, collect, discounted_returns
+from macmarl.collect import Episode, collect, discounted_returns, mean_return
 from macmarl.config import require
 from macmarl.envs.core import MacroEnv, TimeStep, random_actions
 from macmarl.joint import conditional_argmax, joint_index, joint_size, split_joint
@@ -113,6 +113,10 @@ class Learner:
     params: Any
     target: Any
     opt: Any
+
+    def copy_target(self, when: Array) -> "Learner":
+        """Hard target update: the target becomes the online parameters where ``when`` holds."""
+        return self.replace(target=jax.tree.map(lambda p, t: jnp.where(when, p, t), self.params, self.target))
 
 
 @struct.dataclass
@@ -453,9 +457,8 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
         dec, cen, loss, done_updates, _ = jax.lax.while_loop(lambda c: c[3] < due, body, init)
         s = s.replace(dec=dec, cen=cen, loss=loss, updates=s.updates + done_updates)
         copy = env_steps // cfg.target_update_freq > (env_steps - steps) // cfg.target_update_freq
-        refresh = lambda l: None if l is None else l.replace(  # noqa: E731
-            target=jax.tree.map(lambda p, t: jnp.where(copy, p, t), l.params, l.target))
-        s = s.replace(dec=refresh(s.dec), cen=refresh(s.cen))
+        s = s.replace(dec=None if s.dec is None else s.dec.copy_target(copy),
+                      cen=None if s.cen is None else s.cen.copy_target(copy))
         metrics = {
             "train_return": jnp.mean(discounted_returns(counted, cfg.gamma)),
             "epsilon": eps,
@@ -470,8 +473,7 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
 
     def evaluate(s: ValueState, key: Array) -> Array:
         """Mean discounted return of ``eval_episodes`` greedy episodes (§9)."""
-        ep = collect(env, greedy_act(s), carry0, key, cfg.eval_episodes)
-        return jnp.mean(discounted_returns(ep, cfg.gamma))
+        return mean_return(env, greedy_act(s), carry0, key, cfg.eval_episodes, cfg.gamma)
 
     return ValueBased(cfg=cfg, env=env, init=init, update=update, evaluate=evaluate,
                       greedy_act=greedy_act, carry0=carry0, iteration_episodes=cfg.n_envs,

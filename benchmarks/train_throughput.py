@@ -41,8 +41,8 @@ def measure(env_name: str, algo: str, n_seeds: int, chunk: int, chunks: int) -> 
     vb = make_train(cfg, make_env(cfg))
     keys = jax.random.split(jax.random.PRNGKey(0), n_seeds)
     state = jax.jit(jax.vmap(vb.init))(keys)
-    warm = jax.jit(jax.vmap(lambda s: vb.update(s, cfg.start_train // cfg.n_envs)))
-    update = jax.jit(jax.vmap(lambda s: vb.update(s, chunk)))
+    warm = jax.jit(jax.vmap(lambda s: vb.update(s, cfg.start_train // cfg.n_envs)), donate_argnums=0)
+    update = jax.jit(jax.vmap(lambda s: vb.update(s, chunk)), donate_argnums=0)
     t = time.perf_counter()
     state, _ = jax.block_until_ready(warm(state))  # fills the replay; no training yet
     fill_s = time.perf_counter() - t

@@ -257,3 +257,22 @@ def test_update_runs_vmapped_over_seeds_and_learns_something(algo):
     losses = np.asarray(metrics["loss_dec"] + metrics["loss_cen"])
     assert np.all(np.isfinite(losses))
     assert np.all(losses[:, -1] > 0)
+
+
+def test_paced_updates_add_up_to_one_per_train_freq_steps():
+    """Pacing may defer gradient iterations, never drop or add any: after every training
+    iteration, iterations run + iterations owed = env steps // train_freq (start_train = 0),
+    and the debt stays below what one collection can make due."""
+    cfg = ValueConfig(algo="mac-dec-q", gamma=GAMMA, batch_size=8, buffer_size=200, trace_len=4, train_freq=1,
+                      start_train=0, eps_decay_episodes=20, dec_gru=8)
+    vb = make_train(cfg, ENV)
+    states = jax.vmap(vb.init)(jax.random.split(jax.random.PRNGKey(3), 3))
+    step = jax.jit(jax.vmap(lambda s: vb.update(s, 5)[0]))
+    owed_seen = 0
+    for _ in range(16):
+        states = step(states)
+        steps, updates, debt = (np.asarray(x) for x in (states.env_steps, states.updates, states.debt))
+        np.testing.assert_array_equal(updates + debt, steps // cfg.train_freq)
+        assert np.all(debt >= 0) and np.all(debt <= ENV.horizon // cfg.train_freq + 1)
+        owed_seen = max(owed_seen, int(debt.max()))
+    assert owed_seen > 0  # the toy episodes vary in length, so some iterations were deferred

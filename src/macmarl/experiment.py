@@ -217,7 +217,7 @@ def train(
     keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
     eval_keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys)
     init = jax.jit(jax.vmap(algo.init))
-    update = jax.jit(jax.vmap(lambda s: algo.update(s, chunk)))
+    update = jax.jit(jax.vmap(lambda s: algo.update(s, chunk)), donate_argnums=0)  # the old state is not reused
     evaluate = jax.jit(jax.vmap(algo.evaluate))
 
     show = _Progress(cfg, len(seeds), n_chunks * chunk_episodes, enabled=progress, log=log)

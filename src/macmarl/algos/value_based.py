@@ -11,8 +11,11 @@ On a primitive-action env the same code is Dec-HDRQN / centralized primitive Q (
 
 One training iteration collects ``n_envs`` whole episodes, stores them, then runs the gradient
 updates the reference loop (§8.1) would have run during those env steps: one every
-``train_freq`` env steps once ``start_train`` episodes have been collected. Target nets are
-copied every ``target_update_freq`` env steps.
+``train_freq`` env steps once ``start_train`` episodes have been collected. Those updates are
+paced (at most the running mean, rounded up, per iteration, the rest carried to the next ones) so that
+seeds vmapped together do not all wait for the longest episode; the total count is the
+reference's, less at most a few still owed at the end. Target nets are copied every
+``target_update_freq`` env steps.
 """
 
 from __future__ import annotations
@@ -129,6 +132,8 @@ class ValueState:
     env_steps: Array  # env steps taken by the (dec-side) env
     episodes: Array  # training episodes completed (dec side for Parallel)
     updates: Array  # gradient iterations done
+    debt: Array  # gradient iterations due but not yet run (see ``iteration``)
+    due_rate: Array  # running mean of the iterations falling due per training iteration
     loss: Array  # mean loss of the last training event (dec, cen)
 
 
@@ -424,9 +429,12 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
         buf = new_buffer(example)
         zero = jnp.zeros((), jnp.int32)
         return ValueState(dec=dec, cen=cen, buffer=buf, dec_buffer=new_buffer(example) if parallel else None,
-                          key=key, env_steps=zero, episodes=zero, updates=zero, loss=jnp.zeros(2))
+                          key=key, env_steps=zero, episodes=zero, updates=zero, debt=zero,
+                          due_rate=jnp.asarray(env.horizon * cfg.n_envs / cfg.train_freq, jnp.float32),
+                          loss=jnp.zeros(2))
 
     main_mode, second_mode = behaviour_mode()
+    max_run = env.horizon * cfg.n_envs // cfg.train_freq + 1  # most iterations one collection makes due
 
     def iteration(s: ValueState, _: Any) -> tuple[ValueState, dict]:
         key, k_col, k_col2, k_train = jax.random.split(s.key, 4)
@@ -442,19 +450,28 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
         episodes = s.episodes + cfg.n_envs
         due = env_steps // cfg.train_freq - s.env_steps // cfg.train_freq
         due = jnp.where(episodes >= cfg.start_train, due, 0)
+        # Pacing: the due iterations join a debt, paid at most ceil(mean due) per training
+        # iteration. Under vmap over seeds the update loop runs as often as the busiest seed needs;
+        # paying every seed's due count at once would make all seeds wait for the longest episode.
+        due_rate = jnp.where(due > 0, 0.9 * s.due_rate + 0.1 * due, s.due_rate)
+        debt = s.debt + due
+        run = jnp.minimum(debt, jnp.minimum(jnp.ceil(due_rate).astype(jnp.int32), max_run))
         h = hysteresis(cfg, episodes)
-        s = s.replace(buffer=buf, dec_buffer=dec_buf, key=key, env_steps=env_steps, episodes=episodes)
+        s = s.replace(buffer=buf, dec_buffer=dec_buf, key=key, env_steps=env_steps, episodes=episodes,
+                      debt=debt - run, due_rate=due_rate)
 
-        # Only the learners travel through the loop: under vmap over seeds a while_loop selects
-        # its whole carry every iteration, and the replay (read-only here) is by far the largest.
+        # The batches are drawn before the loop (as many as the most updates one iteration can
+        # run): a while_loop owns its operands, so a replay read inside it would be copied whole
+        # on every iteration, and under vmap over seeds its carry is selected every trip.
+        batches = jax.vmap(lambda k: sample_batches(s, k))(jax.random.split(k_train, max_run))
+
         def body(c: tuple) -> tuple:
-            dec, cen, loss, i, k = c
-            k, sub = jax.random.split(k)
-            dec, cen, loss = learn(dec, cen, *sample_batches(s, sub), h)
-            return dec, cen, loss, i + 1, k
+            dec, cen, loss, i = c
+            dec, cen, loss = learn(dec, cen, *jax.tree.map(lambda x: x[i], batches), h)
+            return dec, cen, loss, i + 1
 
-        init = (s.dec, s.cen, s.loss, jnp.zeros((), jnp.int32), k_train)
-        dec, cen, loss, done_updates, _ = jax.lax.while_loop(lambda c: c[3] < due, body, init)
+        init = (s.dec, s.cen, s.loss, jnp.zeros((), jnp.int32))
+        dec, cen, loss, done_updates = jax.lax.while_loop(lambda c: c[3] < run, body, init)
         s = s.replace(dec=dec, cen=cen, loss=loss, updates=s.updates + done_updates)
         copy = env_steps // cfg.target_update_freq > (env_steps - steps) // cfg.target_update_freq
         s = s.replace(dec=None if s.dec is None else s.dec.copy_target(copy),

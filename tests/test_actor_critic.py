@@ -25,6 +25,7 @@ from macmarl.collect import Episode, run_episode
 from macmarl.config import ConfigError
 from macmarl.envs import make
 from macmarl.envs.core import TimeStep
+from macmarl.envs.wrappers import LastActionObs
 from macmarl.joint import joint_mask
 from toy_env import Workers
 
@@ -282,13 +283,14 @@ def sequence_done(ep: Episode, b: int, c: int, joint: bool, t: int) -> bool:
     return bool(done.any()) if joint else bool(done[c])
 
 
-@pytest.mark.parametrize("method", METHODS)
-def test_replay_through_scanned_nets_equals_rollout(method):
+@pytest.mark.parametrize("method,last_action", [(m, False) for m in METHODS] + [("mac-iaicc", True)])
+def test_replay_through_scanned_nets_equals_rollout(method, last_action):
     """Episodes of the asynchronous toy env, collected with the method's own acting step: the
     learning-time scans (GRU advanced only on the update masks) give the acting-time actor logits
     and history-critic values at every real step, and the critic prediction at each loss step is
-    the acting-time value at the step where that macro-action began."""
-    env = Workers(horizon=14)
+    the acting-time value at the step where that macro-action began (also with the
+    ``obs_last_action`` inputs)."""
+    env = LastActionObs(Workers(horizon=14)) if last_action else Workers(horizon=14)
     algo = ac.make_train(ac.ActorCriticConfig(algo=method, train_freq=2, n_envs=2), env)
     state = algo.init(jax.random.PRNGKey(7))
     act, carry0 = recording_act(algo, state, 0.4, env.horizon)

@@ -27,6 +27,7 @@ import numpy as np
 from macmarl.config import ConfigError, build_config, load_yaml
 from macmarl.envs import make
 from macmarl.envs.core import MacroEnv
+from macmarl.envs.wrappers import LastActionObs
 from macmarl.errors import MacmarlError
 
 def _config_dir() -> Path:
@@ -115,7 +116,8 @@ def make_env(cfg: Any) -> MacroEnv:
         kwargs["primitive"] = True
     if getattr(cfg, "horizon", None) is not None:
         kwargs["horizon"] = cfg.horizon
-    return make(cfg.env, **kwargs)
+    env = make(cfg.env, **kwargs)
+    return LastActionObs(env) if getattr(cfg, "obs_last_action", False) else env
 
 
 # ------------------------------------------------------------------------------- the run

@@ -29,8 +29,11 @@ a multiple of ``c_target_update_freq``. ``ref_collection`` switches to the refer
 batch instead (the last ``train_freq`` episodes to finish among auto-resetting envs, biased
 towards short episodes; spec §12.11 lists it as a deliberate deviation, so it is off by default).
 
-Options the spec lists as unused by every script are left out: TD(λ), soft target updates,
-hysteretic critic/advantage, and the ``obs_last_action`` input.
+``obs_last_action`` (spec §4, off in every script) appends a one-hot of each agent's last
+finished macro-action to its observation; the experiment driver wraps the env for it
+(:class:`macmarl.envs.wrappers.LastActionObs`), so this module sees ordinary observations.
+Options the spec lists as unused by every script are left out: TD(λ), soft target updates and
+the hysteretic critic/advantage.
 """
 
 from __future__ import annotations
@@ -95,6 +98,7 @@ class ActorCriticConfig:
     critic_input: Literal["history", "state"] = "history"
     pg_weight: Literal["end", "start"] = "end"  # γ^t of the macro-action's end step (ref) or start step
     cac_conditional_logprob: bool = False  # Mac-CAC loss on the distribution given busy agents
+    obs_last_action: bool = False  # append a one-hot of the last finished macro-action to each obs
     actor_mlp: int = 32
     actor_gru: int = 32
     actor_head: int = 32

@@ -1,13 +1,16 @@
-"""Training throughput of the value-based methods: env steps/s, compile time, peak memory, and
+"""Training throughput of both algorithm families: env steps/s, compile time, peak memory, and
 the overhead of rollout + replay + masks over the pure network update.
 
-For each method and seed count, the paper preset is built, the replay is filled past
-``start_train`` (untimed), then whole training chunks (``update(state, k)``, vmapped over seeds)
-are timed. The pure update is the method's gradient iteration (``learn``) on one fixed sampled
-batch, timed alone; ``overhead`` = (time per gradient iteration inside training) /
-(time of one pure gradient iteration), measured in the same process.
+For each method and seed count, the paper preset is built and whole training chunks
+(``update(state, k)``, vmapped over seeds, state donated) are timed after a compiling call.
+Value-based: the replay is first filled past ``start_train`` (untimed); the pure update is one
+gradient iteration (``learn``) on one sampled batch. Actor-critic: the pure update is ``learn``
+on one freshly collected on-policy batch of ``train_freq`` episodes. ``overhead`` = (time per
+gradient iteration inside training) / (time of one pure gradient iteration), same process;
+``budget_h`` = hours to train all seeds to the preset's ``total_episodes`` at the measured rate.
 
     python benchmarks/train_throughput.py --env box-pushing-8x8 --algos mac-dec-q mac-cen-q --seeds 1 20
+    python benchmarks/train_throughput.py --env box-pushing-6x6 --algos mac-iaicc --seeds 1 20 --chunk 20
 """
 
 from __future__ import annotations
@@ -21,8 +24,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from macmarl.algos.value_based import hysteresis, make_train
-from macmarl.experiment import make_env, resolve_config
+from macmarl.algos.value_based import ValueConfig, hysteresis
+from macmarl.collect import collect
+from macmarl.experiment import algo_entry, make_env, resolve_config
 
 
 def timed(f, *args, reps: int = 1):
@@ -36,44 +40,59 @@ def timed(f, *args, reps: int = 1):
     return out, best
 
 
-def measure(env_name: str, algo: str, n_seeds: int, chunk: int, chunks: int) -> dict:
-    cfg = resolve_config(env_name, algo)
-    vb = make_train(cfg, make_env(cfg))
+def pure_update_s(algo, cfg, state, keys) -> float:
+    """Seconds of one pure gradient iteration of every seed (vmapped), on a fixed batch."""
+    if isinstance(cfg, ValueConfig):
+        batches = jax.jit(jax.vmap(algo.sample_batches))(state, jax.vmap(lambda k: jax.random.fold_in(k, 9))(keys))
+        h = jax.vmap(lambda e: hysteresis(cfg, e))(state.episodes)
+        return timed(jax.jit(jax.vmap(algo.learn)), state.dec, state.cen, *batches, h, reps=30)[1]
+    eps = jnp.full(len(keys), 0.5)
+    batch = jax.jit(jax.vmap(lambda s, k: collect(algo.env, algo.make_act(s.actor.params, 0.5), algo.carry0, k,
+                                                  cfg.train_freq)))(state, keys)
+    return timed(jax.jit(jax.vmap(algo.learn)), state.actor, state.critic, batch, eps, reps=30)[1]
+
+
+def measure(env_name: str, algo_name: str, n_seeds: int, chunk: int, chunks: int) -> dict:
+    cfg = resolve_config(env_name, algo_name)
+    _, make_train = algo_entry(algo_name).load()
+    algo = make_train(cfg, make_env(cfg))
     keys = jax.random.split(jax.random.PRNGKey(0), n_seeds)
-    state = jax.jit(jax.vmap(vb.init))(keys)
-    warm = jax.jit(jax.vmap(lambda s: vb.update(s, cfg.start_train // cfg.n_envs)), donate_argnums=0)
-    update = jax.jit(jax.vmap(lambda s: vb.update(s, chunk)), donate_argnums=0)
-    t = time.perf_counter()
-    state, _ = jax.block_until_ready(warm(state))  # fills the replay; no training yet
-    fill_s = time.perf_counter() - t
+    state = jax.jit(jax.vmap(algo.init))(keys)
+    update = jax.jit(jax.vmap(lambda s: algo.update(s, chunk)), donate_argnums=0)
+    fill_s = 0.0
+    if isinstance(cfg, ValueConfig):  # fill the replay; no training yet
+        warm = jax.jit(jax.vmap(lambda s: algo.update(s, cfg.start_train // cfg.n_envs)), donate_argnums=0)
+        t = time.perf_counter()
+        state, _ = jax.block_until_ready(warm(state))
+        fill_s = time.perf_counter() - t
     t = time.perf_counter()
     state, _ = jax.block_until_ready(update(state))  # compiles, then the first trained chunk
     compile_s = time.perf_counter() - t
     # the fastest chunk: its env steps and gradient iterations (a chunk's work varies a little)
     train_s, steps, updates = float("inf"), 0, 0
     for _ in range(chunks):
-        steps0, upd0 = np.asarray(state.env_steps).sum(), np.asarray(state.updates).sum()
+        steps0 = np.asarray(state.env_steps).sum()
+        upd0 = np.asarray(getattr(state, "updates", state.episodes)).sum()
         t = time.perf_counter()
         state, _ = jax.block_until_ready(update(state))
         dt = time.perf_counter() - t
         if dt < train_s:
             train_s = dt
             steps = np.asarray(state.env_steps).sum() - steps0
-            updates = np.asarray(state.updates).sum() - upd0
-
-    batches = jax.jit(jax.vmap(vb.sample_batches))(state, jax.vmap(lambda k: jax.random.fold_in(k, 9))(keys))
-    h = jax.vmap(lambda e: hysteresis(cfg, e))(state.episodes)
-    learn = jax.jit(jax.vmap(vb.learn))
-    _, learn_s = timed(learn, state.dec, state.cen, *batches, h, reps=30)
-    per_update_in_training = train_s / max(updates / n_seeds, 1)
+            updates = np.asarray(getattr(state, "updates", state.episodes)).sum() - upd0
+    if not isinstance(cfg, ValueConfig):
+        updates //= cfg.train_freq  # one update per train_freq episodes
+    learn_s = pure_update_s(algo, cfg, state, keys)
+    episodes_per_s = chunk * algo.iteration_episodes * n_seeds / train_s
     return {
-        "env": env_name, "algo": algo, "seeds": n_seeds,
+        "env": env_name, "algo": algo_name, "seeds": n_seeds,
         "env_steps_per_s": steps / train_s,
         "env_steps_per_s_per_seed": steps / train_s / n_seeds,
-        "episodes_per_s": chunk * cfg.n_envs * n_seeds / train_s,
+        "episodes_per_s": episodes_per_s,
         "gradient_iterations": int(updates),
-        "overhead_vs_pure_update": per_update_in_training / learn_s,
+        "overhead_vs_pure_update": train_s / max(updates / n_seeds, 1) / learn_s,
         "pure_update_ms": learn_s * 1e3,
+        "budget_h": cfg.total_episodes * n_seeds / episodes_per_s / 3600,
         "compile_plus_first_chunk_s": compile_s, "replay_fill_s": fill_s,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
@@ -94,11 +113,12 @@ def main() -> None:
             row = measure(args.env, algo, n, args.chunk, args.chunks)
             print(json.dumps(row), flush=True)
             rows.append(row)
-    print("\n| algo | seeds | env steps/s (all seeds) | per seed | episodes/s | overhead vs pure update | compile s | peak RSS MB |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("\n| algo | seeds | env steps/s (all seeds) | per seed | episodes/s | overhead vs pure update | "
+          "hours to budget | compile s | peak RSS MB |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['algo']} | {r['seeds']} | {r['env_steps_per_s']:,.0f} | {r['env_steps_per_s_per_seed']:,.0f} | "
-              f"{r['episodes_per_s']:,.1f} | {r['overhead_vs_pure_update']:.2f} | "
+              f"{r['episodes_per_s']:,.1f} | {r['overhead_vs_pure_update']:.2f} | {r['budget_h']:.2f} | "
               f"{r['compile_plus_first_chunk_s']:.1f} | {r['peak_rss_mb']:,.0f} |")
 
 

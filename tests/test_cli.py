@@ -137,3 +137,20 @@ def test_corrupt_parameters_are_reported(capsys, trained_run, tmp_path):
     (copy / "config.yaml").write_text("- just a list")
     code, _, err = run(capsys, "eval", str(copy))
     assert code == 2 and "config.yaml is corrupt" in err
+
+
+def test_plot_draws_runs_and_rejects_bad_input(capsys, trained_run, tmp_path):
+    from macmarl import plots, runs
+
+    out = tmp_path / "fig.png"
+    code, stdout, _ = run(capsys, "plot", str(trained_run[0]), str(trained_run[0]), "--out", str(out), "--smooth", "1")
+    assert code == 0 and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and "2 curve(s)" in stdout
+    x, mean, se = plots.curve(runs.read_metrics(trained_run[0]))
+    assert list(x) == [0, 10, 20] and mean.shape == se.shape == (3,)
+    code, _, err = run(capsys, "plot", str(trained_run[0]), "--labels", "a", "b", "--out", str(out))
+    assert code == 2 and "one label per run" in err
+    (tmp_path / "half").mkdir()
+    (tmp_path / "half" / "config.yaml").write_text((trained_run[0] / "config.yaml").read_text())
+    (tmp_path / "half" / "metrics.csv").write_text("seed,episodes\n0,zero\n")
+    code, _, err = run(capsys, "plot", str(tmp_path / "half"), "--out", str(out))
+    assert code == 2 and "metrics.csv is corrupt" in err and len(err.strip().splitlines()) == 1

@@ -189,6 +189,25 @@ def cmd_eval(args: argparse.Namespace) -> None:
     print(f"  mean {returns.mean():.4f}")
 
 
+def cmd_plot(args: argparse.Namespace) -> None:
+    from macmarl import plots, runs
+
+    if args.labels and len(args.labels) != len(args.runs):
+        raise CliError(f"give one label per run: {len(args.runs)} run(s), {len(args.labels)} label(s)")
+    curves, envs = {}, []
+    for i, run in enumerate(args.runs):
+        cfg = runs.load_config(run)["config"]
+        label = args.labels[i] if args.labels else cfg["algo"] + ("-primitive" if cfg.get("primitive") else "")
+        if label in curves:
+            label = f"{label} ({Path(run).name})"
+        curves[label] = runs.read_metrics(run)
+        envs.append((cfg["env"], bool(cfg.get("primitive"))))
+    optimal = _make_env(*envs[0]).optimal_return
+    title = args.title if args.title is not None else ", ".join(dict.fromkeys(e for e, _ in envs))
+    out = plots.learning_curve(curves, args.out, title=title, optimal=optimal, smooth=args.smooth)
+    print(f"wrote {out} ({len(curves)} curve(s), mean ± s.e. over seeds)")
+
+
 def cmd_presets(args: argparse.Namespace) -> None:
     from macmarl.experiment import preset_path, presets
 
@@ -255,6 +274,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--params", choices=["final", "best"], default="final", help="which saved parameters")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_eval)
+
+    s = sub.add_parser("plot", help="draw the learning curves (mean ± s.e. over seeds) of runs, finished or not")
+    s.add_argument("runs", metavar="RUN", nargs="+", help="run directories written by `macmarl train`")
+    s.add_argument("--out", default="learning_curves.png", help="output PNG (default: learning_curves.png)")
+    s.add_argument("--labels", nargs="*", default=None, help="one legend label per RUN (default: the algorithm)")
+    s.add_argument("--smooth", type=int, default=10, help="moving average over this many evaluations (default: 10)")
+    s.add_argument("--title", default=None, help="figure title (default: the environment)")
+    s.set_defaults(func=cmd_plot)
 
     s = sub.add_parser("presets", help="list the shipped experiment presets (configs/)")
     s.add_argument("--json", action="store_true", help="print one JSON object")

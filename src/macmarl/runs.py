@@ -76,6 +76,20 @@ def write_metrics(out: Path, rows: list[dict]) -> None:
     atomic_write(out / "metrics.csv", buf.getvalue())
 
 
+def read_metrics(run: str | Path) -> list[dict]:
+    """The rows of a run's ``metrics.csv`` (numbers as floats), for plotting or analysis."""
+    path = Path(run) / "metrics.csv"
+    if not path.is_file():
+        raise RunDirError(f"{path} is missing: {run} is not a run directory of `macmarl train`")
+    try:
+        rows = list(csv.DictReader(io.StringIO(path.read_text())))
+        parsed = [{k: float(v) for k, v in r.items() if v not in ("", None)} for r in rows]
+        assert parsed and all("episodes" in r and "eval_return" in r for r in parsed)
+    except Exception:
+        raise RunDirError(f"{path} is corrupt (needs numeric episodes and eval_return columns)") from None
+    return parsed
+
+
 def save_params(path: Path, params: Any) -> None:
     atomic_write(path, serialization.msgpack_serialize(_to_plain(params)))
 
@@ -101,6 +115,11 @@ def finish(out: Path, result: Any) -> None:
 
 def load(run: str | Path) -> tuple[dict, dict]:
     """The ``config.yaml`` document and the final parameters of a finished run."""
+    return load_config(run), load_params(Path(run) / "params_final.msgpack")
+
+
+def load_config(run: str | Path) -> dict:
+    """The ``config.yaml`` document of a run (finished or still training)."""
     run = Path(run)
     if not (run / "config.yaml").is_file():
         raise RunDirError(f"{run} is not a run directory (no config.yaml); pass the --out folder of `macmarl train`")
@@ -109,7 +128,7 @@ def load(run: str | Path) -> tuple[dict, dict]:
         assert isinstance(doc, dict) and "config" in doc and "seeds" in doc
     except Exception:
         raise RunDirError(f"{run / 'config.yaml'} is corrupt; re-run `macmarl train`") from None
-    return doc, load_params(run / "params_final.msgpack")
+    return doc
 
 
 def load_params(path: Path) -> dict:

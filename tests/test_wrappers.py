@@ -66,3 +66,10 @@ def test_flag_must_be_a_bool(bad):
     from macmarl.config import ConfigError
     with pytest.raises(ConfigError, match="obs_last_action"):
         resolve_config("box-pushing-6x6", "mac-iaicc", overrides={"obs_last_action": bad})
+
+
+def test_wrapped_env_renders_like_the_domain():
+    env, base = LastActionObs(make("box-pushing-6x6")), make("box-pushing-6x6")
+    s, _ = env.reset(jax.random.PRNGKey(0))
+    b, _ = base.reset(jax.random.PRNGKey(0))
+    np.testing.assert_array_equal(env.render(s), base.render(b))

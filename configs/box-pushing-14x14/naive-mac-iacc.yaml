@@ -1,10 +1,13 @@
 # Naive Mac-IACC (ref NaiveMacIASC, state critic V(s)) on Box Pushing 14x14: the reference script cell of spec section 11.
+# Batches are collected like the reference runner that produced the paper's curves
+# (ref_collection, spec 8.2): see docs/decisions.md for why the presets keep it.
 gamma: 0.98
 total_episodes: 40000
 actor_lr: 0.0005
 critic_lr: 0.0005
 train_freq: 32
 n_envs: 32
+ref_collection: true
 c_target_update_freq: 128
 n_step_td: 0
 c_train_iteration: 1

@@ -461,8 +461,8 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
                       debt=debt - run, due_rate=due_rate)
 
         # The batches are drawn before the loop (as many as the most updates one iteration can
-        # run): a while_loop owns its operands, so a replay read inside it would be copied whole
-        # on every iteration, and under vmap over seeds its carry is selected every trip.
+        # run), so the replay is not an operand of the loop: with a per-seed trip count under vmap
+        # a while_loop selects its operands on every trip. Measured faster at 1 and 20 seeds.
         batches = jax.vmap(lambda k: sample_batches(s, k))(jax.random.split(k_train, max_run))
 
         def body(c: tuple) -> tuple:

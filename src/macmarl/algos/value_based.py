@@ -461,8 +461,8 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
                       debt=debt - run, due_rate=due_rate)
 
         # The batches are drawn before the loop (as many as the most updates one iteration can
-        # run), so the replay is not an operand of the loop: with a per-seed trip count under vmap
-        # a while_loop selects its operands on every trip. Measured faster at 1 and 20 seeds.
+        # run), which keeps the replay out of the loop; measured faster, at 1 seed and at 20
+        # vmapped seeds, than sampling inside the loop body.
         batches = jax.vmap(lambda k: sample_batches(s, k))(jax.random.split(k_train, max_run))
 
         def body(c: tuple) -> tuple:

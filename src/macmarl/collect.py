@@ -39,7 +39,8 @@ class Episode:
         return jnp.sum(self.valid, axis=-1)
 
 
-def _empty(env: MacroEnv, ts: TimeStep) -> Episode:
+def empty_episode(env: MacroEnv, ts: TimeStep) -> Episode:
+    """All-padding records ``[H, ...]`` shaped after one env's timestep ``ts``."""
     H = env.horizon
     z = lambda x, dtype=None: jnp.zeros((H, *jnp.shape(x)), dtype or jnp.asarray(x).dtype)  # noqa: E731
     return Episode(
@@ -49,12 +50,20 @@ def _empty(env: MacroEnv, ts: TimeStep) -> Episode:
     )
 
 
+def step_record(ts: TimeStep, nts: TimeStep) -> dict[str, Array]:
+    """The :class:`Episode` fields of one step, from the timesteps before (``ts``) and after
+    (``nts``) it (any leading batch axes)."""
+    return dict(obs=ts.obs, next_obs=nts.obs, state=ts.state, next_state=nts.state, action=nts.cur_mac,
+                mac_done=nts.mac_done, reward=nts.reward, terminal=nts.terminal,
+                valid=jnp.ones_like(nts.done), avail_next=nts.avail)
+
+
 def run_episode(env: MacroEnv, act: ActFn, carry: Any, key: Array) -> tuple[Episode, Any]:
     """One episode with ``act(carry, timestep, key) -> (carry, actions)``; returns its records
     and the policy's final carry."""
     k_reset, key = jax.random.split(key)
     state, ts = env.reset(k_reset)
-    ep = _empty(env, ts)
+    ep = empty_episode(env, ts)
 
     def cond(c: tuple) -> Array:
         t, _, ts, _, _, _ = c
@@ -65,12 +74,7 @@ def run_episode(env: MacroEnv, act: ActFn, carry: Any, key: Array) -> tuple[Epis
         key, k_act, k_step = jax.random.split(key, 3)
         carry, actions = act(carry, ts, k_act)
         state, nts = env.step(k_step, state, actions)
-        record = dict(
-            obs=ts.obs, next_obs=nts.obs, state=ts.state, next_state=nts.state,
-            action=nts.cur_mac, mac_done=nts.mac_done, reward=nts.reward,
-            terminal=nts.terminal, valid=jnp.ones((), bool), avail_next=nts.avail,
-        )
-        ep = ep.replace(**{k: getattr(ep, k).at[t].set(v) for k, v in record.items()})
+        ep = ep.replace(**{k: getattr(ep, k).at[t].set(v) for k, v in step_record(ts, nts).items()})
         return t + 1, state, nts, carry, ep, key
 
     init = (jnp.zeros((), jnp.int32), state, ts, carry, ep, key)

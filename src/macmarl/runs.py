@@ -84,8 +84,9 @@ def read_metrics(run: str | Path) -> list[dict]:
     try:
         rows = list(csv.DictReader(io.StringIO(path.read_text())))
         parsed = [{k: float(v) for k, v in r.items() if v not in ("", None)} for r in rows]
-        assert parsed and all("episodes" in r and "eval_return" in r for r in parsed)
-    except Exception:
+        if not parsed or not all("episodes" in r and "eval_return" in r for r in parsed):
+            raise ValueError("missing columns")
+    except (ValueError, TypeError):
         raise RunDirError(f"{path} is corrupt (needs numeric episodes and eval_return columns)") from None
     return parsed
 
@@ -125,8 +126,9 @@ def load_config(run: str | Path) -> dict:
         raise RunDirError(f"{run} is not a run directory (no config.yaml); pass the --out folder of `macmarl train`")
     try:
         doc = yaml.safe_load((run / "config.yaml").read_text())
-        assert isinstance(doc, dict) and "config" in doc and "seeds" in doc
-    except Exception:
+        if not (isinstance(doc, dict) and "config" in doc and "seeds" in doc):
+            raise ValueError("not a run document")
+    except (ValueError, yaml.YAMLError):
         raise RunDirError(f"{run / 'config.yaml'} is corrupt; re-run `macmarl train`") from None
     return doc
 

@@ -48,7 +48,7 @@ from flax import struct
 
 from macmarl import trajectories
 from macmarl.algos.value_based import Learner, make_optimizer, take
-from macmarl.collect import Episode, collect, discounted_returns, mean_return
+from macmarl.collect import Episode, collect, discounted_returns, empty_episode, mean_return, step_record
 from macmarl.config import require
 from macmarl.envs.core import MacroEnv, TimeStep
 from macmarl.joint import joint_index, joint_mask, joint_size, split_joint
@@ -277,42 +277,32 @@ def collect_first_finished(env: MacroEnv, act: Callable, carry0: Any, key: Array
 
     Returns the records ``[count, H, ...]`` and the number of env steps simulated.
     """
-    H = env.horizon
     k_reset, key = jax.random.split(key)
     states, ts = jax.vmap(env.reset)(jax.random.split(k_reset, n_envs))
-    carries = jax.tree.map(lambda x: jnp.broadcast_to(x, (n_envs, *jnp.shape(x))), carry0)
-    empty = lambda lead: Episode(  # noqa: E731
-        obs=jnp.zeros((lead, H, *ts.obs.shape[1:])), next_obs=jnp.zeros((lead, H, *ts.obs.shape[1:])),
-        state=jnp.zeros((lead, H, *ts.state.shape[1:])), next_state=jnp.zeros((lead, H, *ts.state.shape[1:])),
-        action=jnp.zeros((lead, H, *ts.cur_mac.shape[1:]), ts.cur_mac.dtype),
-        mac_done=jnp.zeros((lead, H, *ts.mac_done.shape[1:]), bool), reward=jnp.zeros((lead, H)),
-        terminal=jnp.zeros((lead, H), bool), valid=jnp.zeros((lead, H), bool),
-        avail_next=jnp.zeros((lead, H, *ts.avail.shape[1:]), bool))
-    rows = jnp.arange(n_envs)
+    fresh_carries = jax.tree.map(lambda x: jnp.broadcast_to(x, (n_envs, *jnp.shape(x))), carry0)
+    template = empty_episode(env, jax.tree.map(lambda x: x[0], ts))
+    empty = lambda lead: jax.tree.map(lambda x: jnp.zeros((lead, *x.shape), x.dtype), template)  # noqa: E731
+    blank, rows = empty(n_envs), jnp.arange(n_envs)
 
     def body(c: tuple) -> tuple:
         states, ts, carries, t, bufs, out, done, steps, key = c
         key, k_act, k_step, k_reset = jax.random.split(key, 4)
         carries, actions = jax.vmap(act)(carries, ts, jax.random.split(k_act, n_envs))
         states, nts = jax.vmap(env.step)(jax.random.split(k_step, n_envs), states, actions)
-        record = dict(obs=ts.obs, next_obs=nts.obs, state=ts.state, next_state=nts.state, action=nts.cur_mac,
-                      mac_done=nts.mac_done, reward=nts.reward, terminal=nts.terminal,
-                      valid=jnp.ones((n_envs,), bool), avail_next=nts.avail)
-        bufs = bufs.replace(**{k: getattr(bufs, k).at[rows, t].set(v) for k, v in record.items()})
+        bufs = bufs.replace(**{k: getattr(bufs, k).at[rows, t].set(v) for k, v in step_record(ts, nts).items()})
         finished = nts.done
         slot = jnp.where(finished, (done + jnp.cumsum(finished) - 1) % count, count)  # FIFO of `count`
         out = jax.tree.map(lambda o, b: o.at[slot].set(b, mode="drop"), out, bufs)
         fresh_states, fresh_ts = jax.vmap(env.reset)(jax.random.split(k_reset, n_envs))
         states, ts = _where(finished, (fresh_states, fresh_ts), (states, nts))
-        carries = _where(finished, jax.tree.map(lambda x: jnp.broadcast_to(x, (n_envs, *jnp.shape(x))), carry0),
-                         carries)
-        bufs = _where(finished, empty(n_envs), bufs)
+        carries = _where(finished, fresh_carries, carries)
+        bufs = _where(finished, blank, bufs)
         t = jnp.where(finished, 0, t + 1)
         return (states, ts, carries, t, bufs, out, done + jnp.sum(finished, dtype=jnp.int32),
                 steps + n_envs, key)
 
     zero = jnp.zeros((), jnp.int32)
-    init = (states, ts, carries, jnp.zeros((n_envs,), jnp.int32), empty(n_envs), empty(count), zero, zero, key)
+    init = (states, ts, fresh_carries, jnp.zeros((n_envs,), jnp.int32), blank, empty(count), zero, zero, key)
     final = jax.lax.while_loop(lambda c: c[6] < count, body, init)
     return final[5], final[7]
 

@@ -154,3 +154,19 @@ def test_plot_draws_runs_and_rejects_bad_input(capsys, trained_run, tmp_path):
     (tmp_path / "half" / "metrics.csv").write_text("seed,episodes\n0,zero\n")
     code, _, err = run(capsys, "plot", str(tmp_path / "half"), "--out", str(out))
     assert code == 2 and "metrics.csv is corrupt" in err and len(err.strip().splitlines()) == 1
+
+
+def test_standard_error_is_sample_std_over_root_count_ignoring_gaps():
+    import numpy as np
+
+    from macmarl.plots import standard_error
+
+    table = np.array([[1.0, 5.0, np.nan], [2.0, np.nan, 2.0], [3.0, np.nan, 4.0], [6.0, np.nan, np.nan]])
+    brute = []
+    for col in table.T:
+        xs = [x for x in col if not np.isnan(x)]
+        m = sum(xs) / len(xs)
+        brute.append((sum((x - m) ** 2 for x in xs) / (len(xs) - 1) / len(xs)) ** 0.5 if len(xs) > 1 else 0.0)
+    np.testing.assert_allclose(standard_error(table, axis=0), brute, rtol=1e-12)
+    assert brute[0] == pytest.approx(np.std([1, 2, 3, 6], ddof=1) / 2)
+    assert float(standard_error(np.array([4.0]))) == 0.0

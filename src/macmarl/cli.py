@@ -74,6 +74,7 @@ def cmd_rollout(args: argparse.Namespace) -> None:
     import numpy as np
 
     from macmarl.envs.rollout import policy_returns, random_returns
+    from macmarl.plots import standard_error
 
     env = _make_env(args.env, args.primitive)
     if args.episodes < 1:
@@ -89,7 +90,7 @@ def cmd_rollout(args: argparse.Namespace) -> None:
         "episodes": args.episodes,
         "discount": env.discount,
         "mean_return": float(np.mean(returns)),
-        "stderr": float(np.std(returns) / np.sqrt(len(returns))),
+        "stderr": float(standard_error(returns)),
         "min_return": float(np.min(returns)),
         "max_return": float(np.max(returns)),
         "optimal_return": env.optimal_return,

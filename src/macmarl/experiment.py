@@ -29,6 +29,7 @@ from macmarl.envs import make
 from macmarl.envs.core import MacroEnv
 from macmarl.envs.wrappers import LastActionObs
 from macmarl.errors import MacmarlError
+from macmarl.plots import standard_error
 
 def _config_dir() -> Path:
     """The presets folder: ``$MACMARL_CONFIGS``, else the repository's ``configs/``."""
@@ -286,7 +287,7 @@ class _Progress:
             (w0, e0, _), (w1, _, s1), (w2, e2, s2) = self.marks[1], self.marks[-2], self.marks[-1]
             rate = (s2 - s1) / max(w2 - w1, 1e-9)
             eta = (self.total - e2) * (w2 - w0) / max(e2 - e0, 1)
-        se = returns.std() / np.sqrt(len(returns)) if len(returns) > 1 else 0.0
+        se = float(standard_error(returns))
         line = (f"{self.cfg.algo} {self.cfg.env} x{self.n_seeds} seeds | episodes {episodes}/{self.total} "
                 f"({100 * frac:.0f}%) | eval {returns.mean():.2f} ± {se:.2f} | {rate:,.0f} env steps/s | "
                 f"elapsed {_fmt(wall)} | ETA {_fmt(eta)}")

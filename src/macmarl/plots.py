@@ -8,6 +8,18 @@ from typing import Iterable, Mapping
 import numpy as np
 
 
+def standard_error(values: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Standard error of the mean along ``axis``: sample std (ddof 1) / √count, ignoring NaNs;
+    0 where fewer than two values are present."""
+    values = np.asarray(values, dtype=float)
+    count = np.sum(~np.isnan(values), axis=axis)
+    centred = values - np.nanmean(values, axis=axis, keepdims=True)
+    ss = np.nansum(centred**2, axis=axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        se = np.sqrt(ss / (count - 1) / count)
+    return np.where(count >= 2, se, 0.0)
+
+
 def curve(rows: Iterable[Mapping], smooth: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(episodes, mean, s.e.) over seeds; ``smooth`` averages each seed over that many neighbours."""
     rows = list(rows)
@@ -21,7 +33,7 @@ def curve(rows: Iterable[Mapping], smooth: int = 1) -> tuple[np.ndarray, np.ndar
         pad = np.pad(table, ((0, 0), (smooth // 2, smooth - 1 - smooth // 2)), mode="edge")
         table = np.stack([np.convolve(row, kernel, mode="valid") for row in pad])
     mean = np.nanmean(table, axis=0)
-    se = np.nanstd(table, axis=0) / np.sqrt(max(len(seeds), 1))
+    se = standard_error(table, axis=0)
     return episodes, mean, se
 
 

@@ -117,6 +117,10 @@ def main() -> None:
     src = args.macromarl / "src"
     if not (src / "macro_marl").is_dir():
         parser.error(f"{args.macromarl} is not a clone of MacroMARL (no src/macro_marl in it)")
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        parser.error("the reference side needs PyTorch, which macmarl does not install: pip install torch")
     cfg = resolve_config("box-pushing-6x6", "mac-iaicc")
     our_rate, batch = ours(cfg, args.iterations)
     update_s, act_s, steps = theirs(cfg, batch, src, args.repeats)

@@ -25,6 +25,7 @@ import numpy as np
 
 from macmarl.config import parse_overrides
 from macmarl.experiment import make_env, resolve_config, train
+from macmarl.runs import read_metrics
 
 # (grid size, algorithm, primitive, bar as (comparison, fraction of optimal) or None)
 RUNS = [
@@ -38,6 +39,17 @@ RUNS = [
     (14, "mac-iaicc", False, (">=", 0.85)),
     (14, "naive-mac-iacc", False, None),
 ]
+
+
+def bar_history(rows: list[dict], seeds: range, threshold: float) -> dict:
+    """Per seed: the first training episode whose evaluation reached ``threshold`` (None if never)
+    and how many of its last 10 evaluations did."""
+    first, last10 = [], []
+    for seed in seeds:
+        evals = sorted((r["episodes"], r["eval_return"]) for r in rows if r["seed"] == seed)
+        first.append(next((int(e) for e, v in evals if v >= threshold), None))
+        last10.append(sum(v >= threshold for _, v in evals[-10:]))
+    return {"first_episode_at_bar": first, "last10_at_bar": last10}
 
 
 def label(size: int, algo: str, primitive: bool) -> str:
@@ -78,6 +90,8 @@ def main() -> None:
             op, frac = bar
             met = ratio >= frac if op == ">=" else ratio < frac
             row.update(bar=f"{op} {frac} x optimal", seeds_meeting_bar=int(np.sum(met)))
+            if op == ">=":
+                row.update(bar_history(read_metrics(run_dir), seeds, frac * optimal))
         print(json.dumps(row), flush=True)
         (run_dir / "result.json").write_text(json.dumps(row, indent=2))
 

@@ -48,6 +48,7 @@ def ours(cfg: Any, iterations: int) -> tuple[float, Episode]:
     env = make_env(cfg)
     ac = make_train(cfg, env)
     state = ac.init(jax.random.PRNGKey(0))
+    act = ac.make_act(state.actor.params, jnp.float32(1.0))  # the untrained actors at ε = 1
     update = jax.jit(lambda s: ac.update(s, 1)[0])
     state = jax.block_until_ready(update(state))  # compile
     steps0, start = int(state.env_steps), time.perf_counter()
@@ -55,7 +56,6 @@ def ours(cfg: Any, iterations: int) -> tuple[float, Episode]:
         state = update(state)
     jax.block_until_ready(state)
     rate = (int(state.env_steps) - steps0) / (time.perf_counter() - start)
-    act = ac.make_act(ac.init(jax.random.PRNGKey(1)).actor.params, jnp.float32(1.0))
     batch = jax.jit(lambda k: collect(env, act, ac.carry0, k, cfg.train_freq))(jax.random.PRNGKey(2))
     return rate, jax.tree.map(np.asarray, batch)
 

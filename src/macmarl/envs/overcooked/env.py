@@ -11,7 +11,8 @@ the first five are the movable *items* (indices 0-4).
 * **Macro variant** (default): 14 macro-actions on map A, 15 on map B (§8); observation ``Z_i``
   (32 floats, true values of entities within the 5x5 view, zeros otherwise), frozen while a
   macro-action runs. Navigation uses each robot's memory of last-seen positions (§6) and the
-  reference A* (:mod:`macmarl.envs.overcooked.navigation`).
+  reference A* (:mod:`macmarl.envs.overcooked.navigation`), looked up in tables computed from
+  it (:mod:`macmarl.envs.overcooked.planner`).
 * **Primitive variant**: 5 actions (right, down, left, up, stay); observation = the memory
   vector ``B_i`` (remembered positions, decaying unseen statuses, §6-7); ``mac_done`` always true.
 
@@ -53,7 +54,7 @@ import numpy as np
 from flax import struct
 
 from macmarl.envs.core import EnvState, MacroEnv, StepResult, Policy
-from macmarl.envs.overcooked.navigation import navigate
+from macmarl.envs.overcooked.planner import load_table, plan
 from macmarl.envs.policies import ScheduledPolicy
 from macmarl.envs.registry import register
 
@@ -452,6 +453,7 @@ class Overcooked(MacroEnv[OvercookedState]):
         self.num_actions = (len(names),) * NUM_AGENTS
         self._layout = static_layout(map_name)
         self._grid0 = initial_grid(map_name)
+        self._table = load_table(map_name)
 
     # --------------------------------------------------------------------------- reset/step
     def reset_env(self, key: Array) -> tuple[OvercookedState, Array]:
@@ -567,7 +569,8 @@ class Overcooked(MacroEnv[OvercookedState]):
 
         target, counter_found = self._target(state, i, bmap)
         wants_path = is_nav | (is_counter & counter_found)
-        path = navigate(bmap, pos, target, wants_path)
+        mates = state.belief_pos[i, NUM_ITEMS + 3 + (i + jnp.arange(1, NUM_AGENTS)) % NUM_AGENTS]
+        path = plan(jnp.asarray(self._table), jnp.asarray(self._layout), bmap, pos, target, mates, wants_path)
         adjacent = _dist(pos, target) == 1
         t_view = _in_view(target, pos)
         item = jnp.clip(m - M_GET_TOMATO, 0, NUM_ITEMS - 1)

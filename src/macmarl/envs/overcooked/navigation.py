@@ -96,6 +96,15 @@ def navigate(belief_map: Array, start: Array, target: Array, active: Array = Tru
     impassable cells, which is how counters and boards are reached. ``active=False`` skips the
     search (returns 4 at once), so batched callers pay only for planners they need.
     """
+    return search(belief_map, start, target, active)[0]
+
+
+def search(
+    belief_map: Array, start: Array, target: Array, active: Array = True
+) -> tuple[Array, Array]:
+    """:func:`navigate`'s move and the ``[49]`` cells the search pushed (the start included):
+    besides the start and the target, the only cells whose codes the result depends on,
+    together with the impassable cells it examined (see :mod:`.planner`)."""
     codes = belief_map.reshape(CELLS)
     passable = (codes == FLOOR) | (codes == AGENT)
     flag = (codes == AGENT).astype(jnp.int32)
@@ -141,5 +150,5 @@ def navigate(belief_map: Array, start: Array, target: Array, active: Array = Tru
         return heap, size, visited, found, result
 
     init = (heap, size, visited, jnp.bool_(False), jnp.int32(STAY))
-    _, _, _, found, result = jax.lax.while_loop(cond, body, init)
-    return jnp.where(found, result, STAY).astype(jnp.int32)
+    _, _, visited, found, result = jax.lax.while_loop(cond, body, init)
+    return jnp.where(found, result, STAY).astype(jnp.int32), visited

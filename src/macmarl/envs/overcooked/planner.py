@@ -25,6 +25,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_batching import custom_vmap
 
 from macmarl.envs.overcooked.navigation import AGENT, CELLS, FLOOR, SIZE, STAY, navigate, search
 
@@ -32,6 +33,7 @@ Array = jax.Array
 
 TABLE_FILE = "navigation_tables.npz"
 MOVE_BITS = 3  # an entry is move | floor-mask << MOVE_BITS (uint32)
+LANES = 64  # lanes searched together when the table does not apply
 
 
 def static_layout(map_name: str) -> np.ndarray:
@@ -120,6 +122,57 @@ def _lookup(
     return move, need
 
 
+def _search_lanes(bmap: Array, start: Array, target: Array, need: Array) -> Array:
+    """``[B]`` exact moves of the lanes flagged in ``need [B]`` (the others get a stay). The
+    flagged lanes are gathered into chunks of :data:`LANES` and searched chunk by chunk, so the
+    cost follows their number, not ``B``."""
+    b = need.shape[0]
+    k = min(b, LANES)
+    count = jnp.sum(need.astype(jnp.int32))
+    order = jnp.nonzero(need, size=b, fill_value=0)[0].astype(jnp.int32)
+    order = jnp.concatenate([order, jnp.zeros((-b % k,), jnp.int32)])
+
+    def body(carry: tuple[Array, Array]) -> tuple[Array, Array]:
+        j, out = carry
+        lanes = jax.lax.dynamic_slice(order, (j * k,), (k,))
+        valid = j * k + jnp.arange(k) < count
+        moves = jax.vmap(navigate)(bmap[lanes], start[lanes], target[lanes], valid)
+        return j + 1, out.at[jnp.where(valid, lanes, b)].set(moves, mode="drop")
+
+    init = (jnp.int32(0), jnp.full((b,), STAY, jnp.int32))
+    return jax.lax.while_loop(lambda c: c[0] * k < count, body, init)[1]
+
+
+def _batched(axis_size: int, in_batched: list[bool], *args: Array) -> list[Array]:
+    return [x if b else jnp.broadcast_to(x, (axis_size, *x.shape)) for x, b in zip(args, in_batched)]
+
+
+@custom_vmap
+def _search_flat(bmap: Array, start: Array, target: Array, need: Array) -> Array:
+    return _search_lanes(bmap, start, target, need)
+
+
+@_search_flat.def_vmap
+def _search_flat_vmap(axis_size: int, in_batched: list[bool], *args: Array) -> tuple[Array, bool]:
+    """A further ``vmap`` level merges into the lane axis: one compaction over all lanes."""
+    args = _batched(axis_size, in_batched, *args)
+    lead = args[-1].shape[:2]
+    flat = [x.reshape(-1, *x.shape[2:]) for x in args]
+    return _search_flat(*flat).reshape(lead), True
+
+
+@custom_vmap
+def exact_where(bmap: Array, start: Array, target: Array, need: Array) -> Array:
+    """:func:`.navigation.navigate` where ``need``, else a stay; under ``vmap`` (any number of
+    levels) the search runs on the flagged lanes only (:func:`_search_lanes`)."""
+    return navigate(bmap, start, target, need)
+
+
+@exact_where.def_vmap
+def _exact_where_vmap(axis_size: int, in_batched: list[bool], *args: Array) -> tuple[Array, bool]:
+    return _search_flat(*_batched(axis_size, in_batched, *args)), True
+
+
 def plan(
     table: Array, layout: Array, bmap: Array, start: Array, target: Array, mates: Array,
     active: Array = True,
@@ -129,7 +182,7 @@ def plan(
     of the agent codes on ``bmap`` other than the start; the search runs only where needed."""
     move, need = _lookup(table, layout, bmap, start, target, mates)
     need = need & active
-    exact = navigate(bmap, start, target, need)
+    exact = exact_where(bmap, jnp.asarray(start, jnp.int32), jnp.asarray(target, jnp.int32), need)
     return jnp.where(active, jnp.where(need, exact, move), STAY)
 
 

@@ -20,7 +20,7 @@ import pytest
 
 from macmarl.envs.overcooked.env import AGENT, FLOOR, static_layout
 from macmarl.envs.overcooked.navigation import CELLS, SIZE, navigate
-from macmarl.envs.overcooked.planner import _lookup, build_table, floor_cells, load_table, plan
+from macmarl.envs.overcooked.planner import _lookup, build_table, exact_where, floor_cells, load_table, plan
 
 sys.path.insert(0, str(Path(__file__).parent))
 from overcooked_digest import VARIANTS, digest  # noqa: E402
@@ -130,6 +130,27 @@ def test_plan_equals_exact_planner_on_random_belief_maps(map_name: str) -> None:
     )
     np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
     assert (np.asarray(want) != 4).mean() > 0.3  # the sample is not all stays
+
+
+def test_compacted_search_under_nested_vmap_equals_the_search() -> None:
+    """Two vmap levels, an unbatched argument and more flagged lanes than one chunk (64)."""
+    rng = np.random.default_rng(2)
+    layout = static_layout("A")
+    floor = floor_cells(layout)
+    maps = np.broadcast_to(layout, (3, 50, SIZE, SIZE)).copy().reshape(3, 50, CELLS)
+    for cells in (rng.choice(floor, (3, 50)), rng.choice(floor, (3, 50))):
+        np.put_along_axis(maps, cells[..., None], AGENT, axis=-1)
+    maps = maps.reshape(3, 50, SIZE, SIZE)
+    starts = _rc(rng.choice(floor, (3, 50)))
+    target = jnp.array([3, 0], jnp.int32)  # unbatched
+    need = rng.random((3, 50)) < 0.8
+    inner = jax.vmap(exact_where, in_axes=(0, 0, None, 0))
+    got = jax.jit(jax.vmap(inner, in_axes=(0, 0, None, 0)))(maps, starts, target, need)
+    want = jax.vmap(jax.vmap(navigate, in_axes=(0, 0, None, 0)), in_axes=(0, 0, None, 0))(
+        maps, starts, target, need
+    )
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    assert need.sum() > 64 and (np.asarray(want)[need] != 4).all()
 
 
 # Computed with the search-per-step env (PYTHONPATH=/work/wt/base/src, commit bea60ed).

@@ -95,6 +95,8 @@ _COORD = (np.arange(SIZE) / SIZE).astype(np.float32)
 _STATUS = (np.arange(4) / 3).astype(np.float32)
 _DECAY = np.float32(1 / 3)
 COUNTER_ROWS = np.array([3, 2, 4, 1, 5], np.int32)  # go-to-counter search order (map B)
+# Entity indices of each agent's teammates (the agent codes on its belief map besides its own).
+MATES = NUM_ITEMS + 3 + (np.arange(NUM_AGENTS)[:, None] + np.arange(1, NUM_AGENTS)) % NUM_AGENTS
 
 # Macro-action ids shared by both maps; the one-step moves follow (map B first has go-to-counter).
 M_STAY, M_GET_TOMATO, M_GET_LETTUCE, M_GET_ONION, M_GET_PLATE1, M_GET_PLATE2 = range(6)
@@ -150,12 +152,34 @@ class OvercookedState:
 
 
 # ----------------------------------------------------------------------------- small helpers
+# Reads and writes at traced cells or indices go through one-hot masks rather than gathers and
+# scatters: on these tiny arrays that fuses under vmap and is much faster (results identical for
+# cells inside the grid, the only ones the env uses).
+def _onehot_cell(cell: Array) -> Array:
+    """``[..., 7, 7]`` mask of ``cell [..., 2]``."""
+    rows = jnp.arange(SIZE)[:, None] == cell[..., 0, None, None]
+    cols = jnp.arange(SIZE)[None, :] == cell[..., 1, None, None]
+    return rows & cols
+
+
 def _cell(grid: Array, cell: Array) -> Array:
-    return grid[cell[..., 0], cell[..., 1]]
+    return jnp.sum(jnp.where(_onehot_cell(cell), grid, 0), axis=(-2, -1)).astype(grid.dtype)
 
 
 def _set(grid: Array, cell: Array, value: Array) -> Array:
-    return grid.at[cell[0], cell[1]].set(value)
+    return jnp.where(_onehot_cell(cell), value, grid)
+
+
+def _put(arr: Array, index: Array, value: Array) -> Array:
+    """``arr`` with row ``index`` (a traced scalar) set to ``value``."""
+    mask = (jnp.arange(arr.shape[0]) == index).reshape((-1,) + (1,) * (arr.ndim - 1))
+    return jnp.where(mask, value, arr)
+
+
+def _get(arr: Array, index: Array) -> Array:
+    """Row ``index`` (a traced scalar, in range) of ``arr``."""
+    mask = (jnp.arange(arr.shape[0]) == index).reshape((-1,) + (1,) * (arr.ndim - 1))
+    return jnp.sum(jnp.where(mask, arr, 0), axis=0).astype(arr.dtype)
 
 
 def _dist(a: Array, b: Array) -> Array:
@@ -177,12 +201,12 @@ def _knife_index(cell: Array) -> Array:
 
 def _is_chopped_food(kit: Kitchen, item: Array) -> Array:
     food = jnp.clip(item, 0, NUM_FOODS - 1)
-    return (item >= 0) & (item < NUM_FOODS) & (kit.chop[food] >= CHOPPED)
+    return (item >= 0) & (item < NUM_FOODS) & (_get(kit.chop, food) >= CHOPPED)
 
 
 def _is_unchopped_food(kit: Kitchen, item: Array) -> Array:
     food = jnp.clip(item, 0, NUM_FOODS - 1)
-    return (item >= 0) & (item < NUM_FOODS) & (kit.chop[food] < CHOPPED)
+    return (item >= 0) & (item < NUM_FOODS) & (_get(kit.chop, food) < CHOPPED)
 
 
 def sync_positions(kit: Kitchen) -> Kitchen:
@@ -236,7 +260,7 @@ def _interaction_case(kit: Kitchen, i: Array, cell: Array) -> tuple[Array, Array
     hand_plate = hand >= NUM_FOODS
     hand_chopped = _is_chopped_food(kit, hand)
     food_here = jnp.asarray(CODE_TO_FOOD)[code]
-    on_knife = kit.knife[_knife_index(cell)]
+    on_knife = _get(kit.knife, _knife_index(cell))
     knife_empty = on_knife < 0
     knife_plate = on_knife >= NUM_FOODS
     knife_chopped = _is_chopped_food(kit, on_knife)
@@ -297,7 +321,7 @@ def _interact(kit: Kitchen, i: Array, cell: Array) -> tuple[Kitchen, Array, Arra
     is_ = lambda *cases: jnp.any(case == jnp.array(cases))  # noqa: E731
     takes = is_(PICK_COUNTER, PICK_KNIFE, FOOD_TAKES_KNIFE_PLATE)
     gives = is_(PUT_COUNTER, FOOD_TO_PLATE, PUT_KNIFE, SERVE, WRONG)
-    held = kit.held.at[i].set(jnp.where(takes, item, jnp.where(gives, -1, hand)))
+    held = _put(kit.held, i, jnp.where(takes, item, jnp.where(gives, -1, hand)))
     cell_code = jnp.select(
         [is_(PICK_COUNTER, PLATE_TAKES_COUNTER_FOOD), case == PUT_COUNTER],
         [COUNTER, jnp.asarray(ITEM_CODE)[jnp.clip(hand, 0, NUM_ITEMS - 1)]],
@@ -306,28 +330,26 @@ def _interact(kit: Kitchen, i: Array, cell: Array) -> tuple[Kitchen, Array, Arra
     knife = jnp.select(
         [is_(PICK_KNIFE, PLATE_TAKES_KNIFE_FOOD, FOOD_TAKES_KNIFE_PLATE), case == PUT_KNIFE],
         [-1, hand],
-        kit.knife[k],
+        _get(kit.knife, k),
     )
     # A food joins a plate: the hand's food into the item plate, or the item food into the hand's.
     food_in_hand = is_(FOOD_TO_PLATE, FOOD_TAKES_KNIFE_PLATE)
     merges = food_in_hand | is_(PLATE_TAKES_KNIFE_FOOD, PLATE_TAKES_COUNTER_FOOD)
     food = jnp.clip(jnp.where(food_in_hand, hand, item), 0, NUM_FOODS - 1)
     plate = jnp.where(food_in_hand, item, hand) - NUM_FOODS
-    in_plate = kit.in_plate.at[food].set(jnp.where(merges, plate, kit.in_plate[food]))
+    in_plate = _put(kit.in_plate, food, jnp.where(merges, plate, _get(kit.in_plate, food)))
     chop_food = jnp.clip(item, 0, NUM_FOODS - 1)
     chops = case == CHOP
     count = kit.chop[chop_food] + chops
     placed = is_(PUT_COUNTER, PUT_KNIFE, SERVE)
     hand_item = jnp.clip(hand, 0, NUM_ITEMS - 1)
-    item_pos = kit.item_pos.at[hand_item].set(
-        jnp.where(placed, cell, kit.item_pos[hand_item])
-    )
+    item_pos = _put(kit.item_pos, hand_item, jnp.where(placed, cell, _get(kit.item_pos, hand_item)))
     kit = kit.replace(
         grid=_set(kit.grid, cell, cell_code),
         held=held,
-        knife=kit.knife.at[k].set(knife),
+        knife=_put(kit.knife, k, knife),
         in_plate=in_plate,
-        chop=kit.chop.at[chop_food].set(count),
+        chop=_put(kit.chop, chop_food, count),
         item_pos=item_pos,
     )
     # A wrong delivery sends the carried item (and a carried plate's foods) back to the start.
@@ -359,16 +381,13 @@ def transition(kit: Kitchen, actions: Array) -> tuple[Kitchen, Array, Array]:
     moving = actions < STAY
     interacts = moving & (codes != FLOOR) & (codes != AGENT)
 
-    def interact(i: Array, carry: tuple) -> tuple:
-        kit, reward, served = carry
+    reward, served = jnp.float32(-0.1), jnp.bool_(False)
+    for i in range(NUM_AGENTS):  # unrolled: static agent indices, one fused computation
         new, dr, srv = _interact(kit, i, targets[i])
         kit = jax.tree.map(lambda a, b: jnp.where(interacts[i], a, b), new, kit)
-        return kit, reward + jnp.where(interacts[i], dr, 0.0), served | (interacts[i] & srv)
+        reward, served = reward + jnp.where(interacts[i], dr, 0.0), served | (interacts[i] & srv)
 
-    init = (kit, jnp.float32(-0.1), jnp.bool_(False))
-    kit, reward, served = jax.lax.fori_loop(0, NUM_AGENTS, interact, init)
-
-    def slot(n: Array, carry: tuple) -> tuple:
+    def slot(n: int, carry: tuple) -> tuple:
         grid, pos, moved = carry
         i = n % NUM_AGENTS
         active = ~moved[i]
@@ -376,17 +395,19 @@ def transition(kit: Kitchen, actions: Array) -> tuple[Kitchen, Array, Array]:
         walk = active & (_cell(grid, target) == FLOOR)
         others = _same(pos, target) & (jnp.arange(NUM_AGENTS) != i)
         j = jnp.argmax(others)
-        waits = active & jnp.any(others) & ~moved[j]
-        swap = waits & moving[j] & _same(pos[j] + dirs[actions[j]], here)
+        waits = active & jnp.any(others) & ~_get(moved, j)
+        swap = waits & _get(moving, j) & _same(_get(pos, j) + dirs[_get(actions, j)], here)
         grid = jnp.where(walk, _set(_set(grid, here, FLOOR), target, AGENT), grid)
         pos = jnp.where(walk | swap, pos.at[i].set(target), pos)
-        pos = jnp.where(swap, pos.at[j].set(here), pos)
+        pos = jnp.where(swap, _put(pos, j, here), pos)
         moved = jnp.where(active, moved.at[i].set(~waits | swap), moved)
-        moved = jnp.where(swap, moved.at[j].set(True), moved)
+        moved = jnp.where(swap, _put(moved, j, True), moved)
         return grid, pos, moved
 
     carry = (kit.grid, kit.agent_pos, ~moving | interacts)
-    grid, pos, _ = jax.lax.fori_loop(0, 3 * NUM_AGENTS, slot, carry)
+    for n in range(3 * NUM_AGENTS):
+        carry = slot(n, carry)
+    grid, pos, _ = carry
     return sync_positions(kit.replace(grid=grid, agent_pos=pos)), reward, served
 
 
@@ -412,12 +433,10 @@ def update_beliefs(
 def belief_map(layout: Array, bpos: Array) -> Array:
     """Agent's belief map M_i: entity codes written over the static layout in entity order
     (a later entity hides an earlier one on the same cell)."""
-    cells = jnp.arange(SIZE * SIZE)
-    flat = bpos[:, 0] * SIZE + bpos[:, 1]
-    writes = flat[:, None] == cells[None, :]  # [11, 49]
-    last = NUM_ENTITIES - 1 - jnp.argmax(writes[::-1], axis=0)
-    codes = jnp.where(jnp.any(writes, axis=0), jnp.asarray(ENTITY_CODE)[last], layout.reshape(-1))
-    return codes.reshape(SIZE, SIZE)
+    codes = layout
+    for e in range(NUM_ENTITIES):  # unrolled writes: elementwise, fused under vmap
+        codes = jnp.where(_onehot_cell(bpos[e]), ENTITY_CODE[e], codes)
+    return codes
 
 
 def macro_observations(kit: Kitchen) -> Array:
@@ -505,15 +524,19 @@ class Overcooked(MacroEnv[OvercookedState]):
     ) -> tuple[OvercookedState, StepResult]:
         macro = jnp.where(free, jnp.clip(requests, 0, self.num_actions[0] - 1), state.macro)
         state = state.replace(macro=macro)
-        agents = jnp.arange(NUM_AGENTS)
-        prim, done, chop_count = jax.vmap(lambda i: self._decide(state, i))(agents)
+        kit = state.kitchen
+        mates = state.belief_pos[np.arange(NUM_AGENTS)[:, None], MATES]  # [3, 2, 2]
+        prim, done, chop_count = jax.vmap(self._decide, in_axes=(None, 0, 0, 0, 0, 0, 0))(
+            kit, macro, kit.agent_pos, kit.held, state.chop_count, state.belief_pos, mates
+        )
         kit, reward, served = transition(state.kitchen, prim)
         bpos, bstat, _ = update_beliefs(kit, state.belief_pos, state.belief_status)
         state = state.replace(
             kitchen=kit, belief_pos=bpos, belief_status=bstat, chop_count=chop_count,
             last_action=prim,
         )  # fmt: skip
-        done = done | jax.vmap(lambda i: self._ends_after_step(state, i))(agents)
+        ends = jax.vmap(self._ends_after_step, in_axes=(None, 0, 0, 0, 0))
+        done = done | ends(kit, macro, kit.agent_pos, kit.held, bpos)
         obs = jnp.where(done[:, None], macro_observations(kit), state.obs)
         state = state.replace(obs=obs)
         return state, StepResult(obs, reward, served, done, macro)
@@ -531,16 +554,16 @@ class Overcooked(MacroEnv[OvercookedState]):
         return encode(true_positions(kit), status, jnp.ones((NUM_ENTITIES,), bool))
 
     # ------------------------------------------------------------------ macro-actions (§9)
-    def _target(self, state: OvercookedState, i: Array, bmap: Array) -> tuple[Array, Array]:
-        """Navigation target of agent i's macro and, for go-to-counter, whether one exists."""
-        m = state.macro[i]
+    def _target(self, m: Array, bpos: Array, bmap: Array) -> tuple[Array, Array]:
+        """Navigation target of macro ``m`` for an agent with beliefs ``bpos`` and belief map
+        ``bmap`` and, for go-to-counter, whether one exists."""
         item = jnp.clip(m - M_GET_TOMATO, 0, NUM_ITEMS - 1)
         free_counter = bmap[jnp.asarray(COUNTER_ROWS), 3] == COUNTER
         row = jnp.asarray(COUNTER_ROWS)[jnp.argmax(free_counter)]
         target = jnp.select(
             [m <= M_GET_PLATE2, m <= M_KNIFE2, m == M_DELIVER],
             [
-                state.belief_pos[i, item],
+                _get(bpos, item),
                 jnp.stack([m - M_KNIFE1 + 1, jnp.int32(0)]),
                 jnp.asarray(DELIVERY_CELL),
             ],
@@ -548,15 +571,14 @@ class Overcooked(MacroEnv[OvercookedState]):
         )
         return target.astype(jnp.int32), jnp.any(free_counter)
 
-    def _decide(self, state: OvercookedState, i: Array) -> tuple[Array, Array, Array]:
-        """Compute phase (§9.1-9.3): agent i's primitive action, whether its macro ends now,
-        and its new chop counter; uses the state at the end of the previous step."""
-        kit = state.kitchen
-        m = state.macro[i]
-        pos = kit.agent_pos[i]
-        hand = kit.held[i]
-        k = state.chop_count[i]
-        bmap = belief_map(jnp.asarray(self._layout), state.belief_pos[i])
+    def _decide(
+        self, kit: Kitchen, m: Array, pos: Array, hand: Array, k: Array, bpos: Array, mates: Array
+    ) -> tuple[Array, Array, Array]:
+        """Compute phase (§9.1-9.3) of one agent (macro ``m``, cell ``pos``, held item ``hand``,
+        chop counter ``k``, beliefs ``bpos``, believed teammate cells ``mates``): its primitive
+        action, whether its macro ends now, and its new chop counter; uses the state at the end
+        of the previous step."""
+        bmap = belief_map(jnp.asarray(self._layout), bpos)
         dirs = jnp.asarray(DIRS)
 
         is_food = (m >= M_GET_TOMATO) & (m <= M_GET_ONION)
@@ -567,15 +589,14 @@ class Overcooked(MacroEnv[OvercookedState]):
         is_nav = is_food | is_plate | is_knife | is_deliver
         is_move = m >= self.move_base
 
-        target, counter_found = self._target(state, i, bmap)
+        target, counter_found = self._target(m, bpos, bmap)
         wants_path = is_nav | (is_counter & counter_found)
-        mates = state.belief_pos[i, NUM_ITEMS + 3 + (i + jnp.arange(1, NUM_AGENTS)) % NUM_AGENTS]
         path = plan(jnp.asarray(self._table), jnp.asarray(self._layout), bmap, pos, target, mates, wants_path)
         adjacent = _dist(pos, target) == 1
         t_view = _in_view(target, pos)
         item = jnp.clip(m - M_GET_TOMATO, 0, NUM_ITEMS - 1)
-        stale = ~_same(target, kit.item_pos[item])
-        on_knife = kit.knife[_knife_index(target)]
+        stale = ~_same(target, _get(kit.item_pos, item))
+        on_knife = _get(kit.knife, _knife_index(target))
         raw_on_board = (_cell(kit.grid, target) == KNIFE) & _is_unchopped_food(kit, on_knife)
         teammate_at_21 = bmap[2, 1] == AGENT
 
@@ -607,7 +628,7 @@ class Overcooked(MacroEnv[OvercookedState]):
 
         # Chop (§9.2): first neighbour (right, down, left, up) that is a board with a raw food.
         nbs = pos[None, :] + dirs[:4]
-        boards = kit.knife[jnp.clip(nbs[:, 0] - 1, 0, 1)]
+        boards = jnp.where(nbs[:, 0] <= 1, kit.knife[0], kit.knife[1])  # knife at row 1 or 2
         choppable = (_cell(kit.grid, nbs) == KNIFE) & jax.vmap(
             lambda x: _is_unchopped_food(kit, x)
         )(boards)
@@ -628,25 +649,23 @@ class Overcooked(MacroEnv[OvercookedState]):
         done = jnp.select([is_nav, is_counter, m == M_CHOP], [nav_end, counter_end, chop_end], True)
         return action.astype(jnp.int32), done, new_k.astype(jnp.int32)
 
-    def _ends_after_step(self, state: OvercookedState, i: Array) -> Array:
-        """Post-step checks (§9.5) with the new positions and beliefs (applied to busy agents)."""
-        kit = state.kitchen
-        m = state.macro[i]
-        pos = kit.agent_pos[i]
-        empty = kit.held[i] < 0
+    def _ends_after_step(self, kit: Kitchen, m: Array, pos: Array, hand: Array, bpos: Array) -> Array:
+        """Post-step checks (§9.5) of one agent with the new positions and beliefs (applied to
+        busy agents)."""
+        empty = hand < 0
         is_food = (m >= M_GET_TOMATO) & (m <= M_GET_ONION)
         is_plate = (m == M_GET_PLATE1) | (m == M_GET_PLATE2)
         item = jnp.clip(m - M_GET_TOMATO, 0, NUM_ITEMS - 1)
-        target = state.belief_pos[i, item]
+        target = _get(bpos, item)
         knife_cell = jnp.stack([m - M_KNIFE1 + 1, jnp.int32(0)])
         raw_on_board = (_cell(kit.grid, target) == KNIFE) & _is_unchopped_food(
-            kit, kit.knife[_knife_index(target)]
+            kit, _get(kit.knife, _knife_index(target))
         )
         return (
             (((m == M_KNIFE1) | (m == M_KNIFE2)) & empty & (_dist(pos, knife_cell) == 1))
             | (is_food & (_dist(pos, target) == 1) & raw_on_board)
             | ((m == M_DELIVER) & empty & (_dist(pos, jnp.asarray(DELIVERY_CELL)) == 1))
-            | ((is_food | is_plate) & ~_same(target, kit.item_pos[item]))
+            | ((is_food | is_plate) & ~_same(target, _get(kit.item_pos, item)))
         )
 
     # ------------------------------------------------------------------ rendering, policies

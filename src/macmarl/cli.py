@@ -184,6 +184,44 @@ def cmd_train(args: argparse.Namespace) -> None:
     print(f"{len(seeds)} seed(s) x {cfg.total_episodes} episodes in {result.wall_s:.1f} s; run directory {result.out}")
 
 
+def _print_outcomes(outcomes: list[Any]) -> None:
+    for o in outcomes:
+        returns = ", ".join(f"{r:.2f}" for r in o.final_returns)
+        print(f"{o.name}: {o.action}; final eval return per seed: {returns} ({o.out})")
+
+
+def cmd_sweep(args: argparse.Namespace) -> None:
+    from macmarl import sweep
+
+    loaded = sweep.load_sweep(args.sweep, args.out)
+    if args.list:
+        for job in loaded.jobs:
+            print(f"{job.name}  seeds {list(job.seeds)}  {job.config.total_episodes} episodes  -> {job.out}")
+        return
+    outcomes = sweep.run(list(loaded.jobs), ray=args.ray, checkpoint_every=args.checkpoint_every,
+                         max_retries=args.max_retries)
+    if args.json:
+        print(json.dumps({"out": str(loaded.out), "jobs": [
+            {"name": o.name, "run": str(o.out), "action": o.action, "final_eval_return_per_seed": list(o.final_returns)}
+            for o in outcomes]}))
+        return
+    _print_outcomes(outcomes)
+    print(f"{len(outcomes)} job(s) complete under {loaded.out}")
+
+
+def cmd_reproduce(args: argparse.Namespace) -> None:
+    from macmarl.reproduce import reproduce
+
+    done = reproduce(args.figure, seeds=args.seeds, episodes_scale=args.episodes_scale, out=args.out, ray=args.ray,
+                     checkpoint_every=args.checkpoint_every)
+    if args.json:
+        print(json.dumps({"figure": str(done.figure), "table_md": str(done.table_md),
+                          "table_csv": str(done.table_csv)}))
+        return
+    print(done.table_md.read_text())
+    print(f"wrote {done.figure}, {done.table_md} and {done.table_csv}")
+
+
 def cmd_info(args: argparse.Namespace) -> None:
     from macmarl.info import describe, format_text
 
@@ -386,6 +424,33 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress display")
     s.add_argument("--json", action="store_true", help="print the result as one JSON object")
     s.set_defaults(func=cmd_train)
+
+    def job_args(s: argparse.ArgumentParser) -> None:
+        s.add_argument("--ray", metavar="ADDRESS", default=None,
+                       help="run the jobs as Ray tasks on the cluster at ADDRESS (host:port, auto, or local for a "
+                            "Ray started here); needs pip install -e '.[ray]'")
+        s.add_argument("--checkpoint-every", type=float, default=DEFAULT_CHECKPOINT_EVERY, metavar="SECONDS",
+                       help=f"checkpoint each job this often (default: {DEFAULT_CHECKPOINT_EVERY:.0f})")
+        s.add_argument("--json", action="store_true", help="print the result as one JSON object")
+
+    s = sub.add_parser("sweep", help="run a grid of training jobs (a sweep file), here or on a Ray cluster")
+    s.add_argument("sweep", metavar="SWEEP.yaml", help="sweep file (see configs/sweeps/)")
+    s.add_argument("--out", default=None, help="folder of all the run directories (default: runs/sweeps/<name>)")
+    s.add_argument("--max-retries", type=int, default=3,
+                   help="with --ray: run a job again this many times when its worker dies (default: 3)")
+    s.add_argument("--list", action="store_true", help="list the jobs and their run directories, train nothing")
+    job_args(s)
+    s.set_defaults(func=cmd_sweep)
+
+    s = sub.add_parser("reproduce", help="train every run of a figure of the paper, then draw it and tabulate it")
+    s.add_argument("figure", metavar="FIGURE", help="fig7 ... fig13 (see `macmarl presets`), or a figure file")
+    s.add_argument("--seeds", type=int, default=None, help="number of seeds (default: the figure's, 20)")
+    s.add_argument("--episodes-scale", type=float, default=1.0, metavar="S",
+                   help="train S times each panel's episode budget (default: 1)")
+    s.add_argument("--out", default=None,
+                   help="folder of the runs, figure and table (default: runs/FIGURE, or runs/FIGURE-<N>seeds-x<S>)")
+    job_args(s)
+    s.set_defaults(func=cmd_reproduce)
 
     s = sub.add_parser("info", help="what a run is: config, seeds, versions, state, progress, returns")
     s.add_argument("run", metavar="RUN", help="run directory written by `macmarl train`")

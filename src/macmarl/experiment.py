@@ -210,6 +210,15 @@ def config_of_run(run: str | Path) -> tuple[Any, list[int]]:
     return build_config(cls, raw), list(doc["seeds"])
 
 
+@dataclass(frozen=True)
+class Progress:
+    """One progress update of :func:`train`: episodes trained of ``total`` and the status line."""
+
+    episodes: int
+    total: int
+    line: str
+
+
 Resume = bool | Literal["auto"]
 DEFAULT_CHECKPOINT_EVERY = 300.0  # seconds
 
@@ -224,6 +233,7 @@ def train(
     resume: Resume = False,
     checkpoint_every: float = DEFAULT_CHECKPOINT_EVERY,
     loggers: Sequence[str] = (),
+    on_progress: Callable[[Progress], None] | None = None,
 ) -> RunResult:
     """Train ``cfg`` for every seed (vmapped) and evaluate every ``eval_freq`` episodes.
 
@@ -235,6 +245,7 @@ def train(
     starts one otherwise. A resumed run ends with exactly the metrics and parameters of an
     uninterrupted one (same machine and versions); only ``wall_s`` differs. ``loggers`` mirrors
     the metrics rows to ``"tensorboard"`` and/or ``"wandb"`` (:mod:`macmarl.loggers`).
+    ``on_progress`` receives every progress update (a :class:`Progress`) instead of ``log``.
     """
     from macmarl import loggers as metric_loggers
     from macmarl import plots, runs, status
@@ -262,7 +273,8 @@ def train(
     init = jax.jit(jax.vmap(algo.init))
     update = jax.jit(jax.vmap(lambda s: algo.update(s, chunk)), donate_argnums=0)  # the old state is not reused
     run = _Run(cfg, seeds, keys, jax.jit(jax.vmap(algo.evaluate)), out_dir, n_chunks)
-    run.show = _Progress(cfg, len(seeds), total, enabled=progress, log=log)
+    run.show = _Progress(cfg, len(seeds), total, enabled=progress or on_progress is not None, log=log,
+                         on_progress=on_progress)
     recorder = status.Recorder(out_dir, {"chunks": n_chunks, "episodes_total": total, "seeds": seeds}) \
         if out_dir is not None else None
     with StopRequest(enabled=out_dir is not None) as stop, (recorder or contextlib.nullcontext()):
@@ -477,8 +489,10 @@ class _Run:
 class _Progress:
     """One status line: episodes, latest eval return, steps/s, ETA (a line per update off a TTY)."""
 
-    def __init__(self, cfg: Any, n_seeds: int, total: int, enabled: bool, log: Callable[[str], None] | None):
+    def __init__(self, cfg: Any, n_seeds: int, total: int, enabled: bool, log: Callable[[str], None] | None,
+                 on_progress: Callable[[Progress], None] | None = None):
         self.cfg, self.n_seeds, self.total = cfg, n_seeds, total
+        self.on_progress = on_progress
         self.enabled = enabled
         self.tty = sys.stderr.isatty()
         self.log = log
@@ -499,7 +513,9 @@ class _Progress:
         line = (f"{self.cfg.algo} {self.cfg.env} x{self.n_seeds} seeds | episodes {episodes}/{self.total} "
                 f"({100 * frac:.0f}%) | eval {returns.mean():.2f} ± {se:.2f} | {rate:,.0f} env steps/s | "
                 f"elapsed {_fmt(wall)} | ETA {_fmt(eta)}")
-        if self.log is not None:
+        if self.on_progress is not None:
+            self.on_progress(Progress(episodes, self.total, line))
+        elif self.log is not None:
             self.log(line)
         elif self.tty:
             sys.stderr.write("\r" + line.ljust(self.last_len))
@@ -509,7 +525,7 @@ class _Progress:
             print(line, file=sys.stderr, flush=True)
 
     def close(self) -> None:
-        if self.enabled and self.tty and self.log is None:
+        if self.enabled and self.tty and self.log is None and self.on_progress is None:
             sys.stderr.write("\n")
 
 

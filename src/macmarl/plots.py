@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Mapping
+from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -45,26 +46,94 @@ def learning_curve(
     smooth: int = 1,
 ) -> Path:
     """Draw one curve (``rows``) or several (``{label: rows}``) to a PNG."""
+    plt = _pyplot()
+    series = rows if isinstance(rows, Mapping) else {"": rows}
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
+    _draw_panel(ax, series, title, optimal, "optimal", smooth)
+    if len(series) > 1 or optimal is not None:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+@dataclass(frozen=True)
+class PanelCurves:
+    """One panel of a figure: its title, a curve per method (``{label: metrics rows}``) and the
+    reference return drawn dash-dot (``line``, named ``line_label``), if any."""
+
+    title: str
+    series: Mapping[str, Sequence[Mapping]]
+    line: float | None = None
+    line_label: str = "optimal"
+
+
+def figure_grid(rows: Sequence[Sequence[PanelCurves]], path: str | Path, title: str = "", smooth: int = 10) -> Path:
+    """A figure as the paper draws it: a grid of panels (``rows`` of :class:`PanelCurves`), mean
+    ± 1 s.e. over seeds smoothed over ``smooth`` neighbours, the same colour for a method in every
+    panel, and one legend below the grid."""
+    plt = _pyplot()
+    ncols = max(len(r) for r in rows)
+    fig, axes = plt.subplots(len(rows), ncols, figsize=(3.6 * ncols, 3.0 * len(rows) + 0.8), dpi=110,
+                             squeeze=False)
+    labels = list(dict.fromkeys(label for r in rows for p in r for label in p.series))
+    colours = {label: f"C{i % 10}" for i, label in enumerate(labels)}
+    handles: dict[str, object] = {}
+    for r, row in enumerate(rows):
+        for c in range(ncols):
+            ax = axes[r][c]
+            if c >= len(row):
+                ax.axis("off")
+                continue
+            panel = row[c]
+            handles.update(_draw_panel(ax, panel.series, panel.title, panel.line, panel.line_label, smooth,
+                                       colours))
+            ax.title.set_fontsize(10)
+            ax.tick_params(labelsize=8)
+            ax.xaxis.label.set_fontsize(8)
+            ax.yaxis.label.set_fontsize(8)
+    if title:
+        fig.suptitle(title)
+    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=min(len(handles), 6), fontsize=9,
+               frameon=False)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    return _save(fig, path)
+
+
+def _draw_panel(ax, series: Mapping[str, Iterable[Mapping]], title: str, line: float | None, line_label: str,
+                smooth: int, colours: Mapping[str, str] | None = None) -> dict[str, object]:
+    """Mean ± s.e. curves of ``series`` and the dash-dot reference line on ``ax``; returns the
+    legend handles by label."""
+    handles: dict[str, object] = {}
+    for label, rs in series.items():
+        rs = list(rs)
+        if not rs:
+            continue
+        x, mean, se = curve(rs, smooth)
+        colour = (colours or {}).get(label)
+        (handle,) = ax.plot(x, mean, label=label or None, color=colour, linewidth=1.2)
+        ax.fill_between(x, mean - se, mean + se, alpha=0.25, color=handle.get_color())
+        handles[label] = handle
+    if line is not None:
+        handles[line_label] = ax.axhline(line, color="k", linestyle="-.", linewidth=1, label=line_label)
+    ax.set_xlabel("training episodes")
+    ax.set_ylabel("evaluation return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    return handles
+
+
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    series = rows if isinstance(rows, Mapping) else {"": rows}
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
-    for label, rs in series.items():
-        x, mean, se = curve(rs, smooth)
-        ax.plot(x, mean, label=label or None)
-        ax.fill_between(x, mean - se, mean + se, alpha=0.25)
-    if optimal is not None:
-        ax.axhline(optimal, color="k", linestyle="-.", linewidth=1, label="optimal")
-    ax.set_xlabel("training episodes")
-    ax.set_ylabel("evaluation return")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    if len(series) > 1 or optimal is not None:
-        ax.legend(fontsize=8)
-    fig.tight_layout()
+    return plt
+
+
+def _save(fig, path: str | Path) -> Path:
+    import matplotlib.pyplot as plt
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")

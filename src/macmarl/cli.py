@@ -163,8 +163,18 @@ def cmd_train(args: argparse.Namespace) -> None:
         out = args.out
         if out is None:
             out = Path("runs") / f"{cfg.env}{'-primitive' if cfg.primitive else ''}-{cfg.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
-    result = train(cfg, seeds, out=out, progress=not args.quiet, resume=args.resume is not None,
-                   checkpoint_every=args.checkpoint_every, loggers=args.log or ())
+    if args.procs is not None and args.procs > 1:
+        if args.resume is not None:
+            raise CliError("--resume continues a run with the processes it was started with; drop --procs")
+        if args.log:
+            raise CliError("--log works with one process; drop --procs or --log")
+        from macmarl.blocks import train_in_processes
+
+        result = train_in_processes(cfg, seeds, out, args.procs, checkpoint_every=args.checkpoint_every,
+                                    progress=not args.quiet)
+    else:
+        result = train(cfg, seeds, out=out, progress=not args.quiet, resume=args.resume is not None,
+                       checkpoint_every=args.checkpoint_every, loggers=args.log or ())
     final = result.final_returns()
     summary = {
         "run": str(result.out), "env": cfg.env, "algo": cfg.algo, "seeds": seeds,
@@ -409,6 +419,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("algo", metavar="ALGO", nargs="?", help=f"algorithm: {', '.join(sorted(ALGOS))}")
     s.add_argument("--seeds", type=int, default=None, help="number of seeds, trained vmapped in one process (default: 1)")
     s.add_argument("--seed", type=int, default=None, help="first seed (default: 0)")
+    s.add_argument("--procs", type=int, default=None, metavar="P",
+                   help="train the seeds in P processes side by side (P contiguous blocks, vmapped within each), "
+                        "then merge them into one run directory (default: 1)")
     s.add_argument("--episodes", type=int, default=None, help="training episodes (default: the preset's)")
     s.add_argument("--config", default=None, help="a preset YAML file (default: the paper's preset for ENV and ALGO)")
     s.add_argument("--set", nargs="*", metavar="FIELD=VALUE", help="override config fields, e.g. --set lr=1e-3")

@@ -263,6 +263,11 @@ def train(
     out_dir = _open_run_dir(Path(out), cfg, seeds, resume) if out is not None else None
     if out_dir is not None and status.read(out_dir).state == status.COMPLETE:
         return _load_result(out_dir, cfg, seeds)
+    if out_dir is not None and resume and runs.load_config(out_dir).get("blocks"):
+        from macmarl import blocks  # a run of `train --procs`: continue it in its processes
+
+        return blocks.train_in_processes(cfg, seeds, out_dir, len(runs.load_config(out_dir)["blocks"]), resume=True,
+                                         checkpoint_every=checkpoint_every, progress=progress)
     per_iter = algo.iteration_episodes
     chunk = max(cfg.eval_freq // per_iter, 1)
     n_chunks = -(-cfg.total_episodes // (chunk * per_iter))
@@ -332,13 +337,14 @@ def resume(run: str | Path, **options: Any) -> RunResult:
     return train(cfg, seeds, out=run, resume=True, **options)
 
 
-def _open_run_dir(out: Path, cfg: Any, seeds: list[int], resume: Resume) -> Path:
-    """Create the run directory, or check that the run to resume in it is this one."""
+def _open_run_dir(out: Path, cfg: Any, seeds: list[int], resume: Resume, extra: dict | None = None) -> Path:
+    """Create the run directory (``extra``: more fields of its ``config.yaml``), or check that
+    the run to resume in it is this one."""
     from macmarl import runs, status
 
     exists = (out / "config.yaml").exists()
     if not resume or (resume == "auto" and not exists):
-        return runs.create(out, cfg, seeds)
+        return runs.create(out, cfg, seeds, extra)
     if not exists:
         raise runs.RunDirError(f"{out} holds no run to resume (no config.yaml); start it without --resume")
     doc = runs.load_config(out)

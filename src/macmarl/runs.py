@@ -90,12 +90,13 @@ def provenance() -> dict[str, Any]:
             "device": jax.devices()[0].device_kind}
 
 
-def create(out: str | Path, cfg: Any, seeds: Sequence[int]) -> Path:
-    """Make the run directory and write ``config.yaml`` (the resolved config, seeds, versions)."""
+def create(out: str | Path, cfg: Any, seeds: Sequence[int], extra: dict | None = None) -> Path:
+    """Make the run directory and write ``config.yaml`` (the resolved config, seeds, versions,
+    and the ``extra`` fields, e.g. the seed blocks of ``train --procs``)."""
     out = Path(out)
     if (out / "config.yaml").exists():
         raise RunDirError(f"{out} already holds a run; choose another --out or delete it")
-    doc = {"config": to_dict(cfg), "seeds": list(seeds), "provenance": provenance()}
+    doc = {"config": to_dict(cfg), "seeds": list(seeds), **(extra or {}), "provenance": provenance()}
     atomic_write(out / "config.yaml", yaml.safe_dump(doc, sort_keys=False))
     return out
 

@@ -45,6 +45,7 @@ def _config_dir() -> Path:
 
 CONFIG_DIR = _config_dir()
 FIGURE_DIR = CONFIG_DIR / "figures"  # the paper's figures (macmarl.figures), not presets
+SWEEP_DIR = CONFIG_DIR / "sweeps"  # example sweep files (macmarl.sweep), not presets
 
 
 @dataclass(frozen=True)
@@ -91,8 +92,9 @@ def preset_path(env: str, algo: str, primitive: bool = False) -> Path:
 
 
 def presets() -> list[tuple[str, str]]:
-    """All (env, preset name) pairs shipped in ``configs/`` (the figures folder is not a preset)."""
-    return sorted((p.parent.name, p.stem) for p in CONFIG_DIR.glob("*/*.yaml") if p.parent != FIGURE_DIR)
+    """All (env, preset name) pairs shipped in ``configs/`` (the figures and sweeps folders hold no presets)."""
+    return sorted((p.parent.name, p.stem) for p in CONFIG_DIR.glob("*/*.yaml")
+                  if p.parent not in (FIGURE_DIR, SWEEP_DIR))
 
 
 def resolve_config(

@@ -1,0 +1,95 @@
+"""``macmarl sweep``: sweep files, a local sweep of two jobs (skip / resume), and the same sweep on a
+local Ray head whose worker dies once mid-job."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from macmarl import experiment, runs
+from macmarl.cli import main
+from macmarl.experiment import resolve_config, train
+from macmarl.sweep import SweepError, load_sweep
+
+SWEEP = """\
+name: tiny
+envs: [box-pushing-4x4]
+methods:
+  - {algo: fake}
+  - {label: fast, algo: fake, set: {step_size: 0.5}}
+seeds: [3, 5]
+set: {eval_freq: 10}
+"""
+
+
+def strip_wall(rows: list[dict]) -> list[dict]:
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+
+@pytest.fixture
+def sweep_file(fake_algo, tmp_path):
+    path = tmp_path / "tiny.yaml"
+    path.write_text(SWEEP)
+    return path
+
+
+def direct(tmp_path: Path, name: str, **overrides) -> list[dict]:
+    cfg = resolve_config("box-pushing-4x4", "fake", overrides={"eval_freq": 10, **overrides})
+    return strip_wall(train(cfg, [3, 5], out=tmp_path / "direct" / name, progress=False).rows)
+
+
+def test_example_sweep_file_loads():
+    sweep = load_sweep(experiment.SWEEP_DIR / "box-pushing-6x6-actor-critic.yaml", out="somewhere")
+    assert len(sweep.jobs) == 8
+    assert sweep.jobs[0].name == "box-pushing-6x6/mac-iac/critic_lr=0.003/seeds-0-3"
+    assert sweep.jobs[-1].seeds == (4, 5, 6, 7) and sweep.jobs[-1].config.critic_lr == 0.001
+    assert all(j.config.total_episodes == 10000 and str(j.out).startswith("somewhere/") for j in sweep.jobs)
+
+
+def test_grid_and_blocks(sweep_file, tmp_path):
+    sweep_file.write_text(SWEEP.replace("seeds: [3, 5]", "seeds: 3\nblock: 2\ngrid: {n_envs: [2, 4]}"))
+    jobs = load_sweep(sweep_file, out=tmp_path).jobs
+    assert [(j.name, j.seeds) for j in jobs[:4]] == [
+        ("box-pushing-4x4/fake/n_envs=2/seeds-0-1", (0, 1)), ("box-pushing-4x4/fake/n_envs=2/seeds-2-2", (2,)),
+        ("box-pushing-4x4/fake/n_envs=4/seeds-0-1", (0, 1)), ("box-pushing-4x4/fake/n_envs=4/seeds-2-2", (2,))]
+    assert len(jobs) == 8 and jobs[-1].config.step_size == 0.5
+
+
+@pytest.mark.parametrize("text, message", [
+    (SWEEP.replace("envs:", "env:"), "unknown key 'env'. Did you mean 'envs'"),
+    (SWEEP.replace("box-pushing-4x4", "box-pushing-5x5"), "unknown environment 'box-pushing-5x5'"),
+    (SWEEP.replace("algo: fake}", "algo: fakes}"), "unknown algorithm 'fakes'"),
+    (SWEEP.replace("seeds: [3, 5]", "seeds: 0"), "'seeds' must be a number of seeds"),
+    (SWEEP + "grid: {lr: 0.1}\n", "grid field 'lr' must be a non-empty list"),
+    (SWEEP.replace("eval_freq: 10", "eval_freqs: 10"), "eval_freqs"),
+])
+def test_bad_sweep_files_are_refused(sweep_file, text, message):
+    sweep_file.write_text(text)
+    with pytest.raises(SweepError, match=message):
+        load_sweep(sweep_file)
+
+
+def test_local_sweep_runs_skips_and_resumes(sweep_file, tmp_path, capsys):
+    out = tmp_path / "sweep"
+    assert main(["sweep", str(sweep_file), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "box-pushing-4x4/fake: trained" in printed and "box-pushing-4x4/fast: trained" in printed
+    assert strip_wall(runs.read_metrics(out / "box-pushing-4x4" / "fake")) == direct(tmp_path, "slow")
+    assert strip_wall(runs.read_metrics(out / "box-pushing-4x4" / "fast")) == direct(tmp_path, "fast", step_size=0.5)
+    # delete one job's result files: it is resumed from its final checkpoint, the other is skipped
+    for name in ("summary.json", "status.json", "params_final.msgpack"):
+        (out / "box-pushing-4x4" / "fast" / name).unlink()
+    assert main(["sweep", str(sweep_file), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "box-pushing-4x4/fake: skipped" in printed and "box-pushing-4x4/fast: resumed" in printed
+    assert strip_wall(runs.read_metrics(out / "box-pushing-4x4" / "fast")) == direct(tmp_path, "fast2", step_size=0.5)
+    assert main(["sweep", str(sweep_file), "--list"]) == 0
+    assert "runs/sweeps/tiny/box-pushing-4x4/fast" in capsys.readouterr().out

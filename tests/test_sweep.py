@@ -93,3 +93,73 @@ def test_local_sweep_runs_skips_and_resumes(sweep_file, tmp_path, capsys):
     assert strip_wall(runs.read_metrics(out / "box-pushing-4x4" / "fast")) == direct(tmp_path, "fast2", step_size=0.5)
     assert main(["sweep", str(sweep_file), "--list"]) == 0
     assert "runs/sweeps/tiny/box-pushing-4x4/fast" in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------------------- Ray
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def ray_head(monkeypatch):
+    """A Ray head on loopback in its own process group, its workers importing the tests' algorithms;
+    no token authentication (loopback only), in the head and in this driver alike."""
+    import tempfile
+
+    monkeypatch.setenv("RAY_AUTH_MODE", "disabled")  # before Ray is imported: it reads the mode once
+    monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
+    ray = pytest.importorskip("ray")
+    port = free_port()
+    temp = tempfile.mkdtemp(prefix="rayt", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    head = subprocess.Popen(
+        [sys.executable, "-m", "ray.scripts.scripts", "start", "--head", "--block", f"--port={port}",
+         "--node-ip-address=127.0.0.1", "--num-cpus=2", "--include-dashboard=false", f"--temp-dir={temp}",
+         "--object-store-memory=100000000", "--disable-usage-stats"],
+        env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    address = f"127.0.0.1:{port}"
+    try:
+        deadline = time.time() + 120
+        while True:
+            assert head.poll() is None, f"ray start failed: {head.stderr.read()}"
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            assert time.time() < deadline, "the Ray head did not open its port in 120 s"
+            time.sleep(0.5)
+        yield address
+    finally:
+        if ray.is_initialized():
+            ray.shutdown()
+        if head.poll() is None:
+            os.killpg(head.pid, signal.SIGTERM)  # the head and everything it started (its own session)
+        try:
+            head.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(head.pid, signal.SIGKILL)
+            head.wait()
+        leftover = subprocess.run(["pgrep", "-g", str(head.pid)], capture_output=True, text=True).stdout.split()
+        for pid in leftover:  # processes of that group that outlived the head
+            os.kill(int(pid), signal.SIGKILL)
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+def test_ray_sweep_survives_a_dead_worker(fake_algo, ray_head, tmp_path, monkeypatch):
+    monkeypatch.setitem(experiment.ALGOS, "dying", experiment.AlgoEntry("dying_algo", "DyingConfig"))
+    marker = tmp_path / "died-once"
+    text = SWEEP.replace("algo: fake}", f"algo: dying, set: {{die_marker: '{marker}'}}}}")
+    (tmp_path / "ray.yaml").write_text(text)
+    out = tmp_path / "on-ray"
+    assert main(["sweep", str(tmp_path / "ray.yaml"), "--ray", ray_head, "--out", str(out),
+                 "--checkpoint-every", "0"]) == 0
+    assert marker.is_file()  # a worker really died mid-job ...
+    dying = out / "box-pushing-4x4" / "dying"
+    sessions = __import__("json").loads((dying / "status.json").read_text())["sessions"]
+    assert len(sessions) == 2 and sessions[0]["pid"] == int(marker.read_text())  # ... and the retry resumed
+    assert main(["sweep", str(tmp_path / "ray.yaml"), "--out", str(tmp_path / "local")]) == 0
+    for job in ("dying", "fast"):
+        a = strip_wall(runs.read_metrics(out / "box-pushing-4x4" / job))
+        b = strip_wall(runs.read_metrics(tmp_path / "local" / "box-pushing-4x4" / job))
+        assert a == b and len(a) == 2 * 5

@@ -1,4 +1,5 @@
-"""The trivial algorithm of ``fake_algo.py``, whose process SIGKILLs itself once, mid-run.
+"""The trivial algorithm of ``fake_algo.py``, whose process SIGKILLs itself once, mid-run, or
+takes its time (``sleep_s`` per chunk, so that a test can signal it midway).
 
 When a chunk's update reaches ``die_at_episode`` episodes and the file ``die_marker`` does not
 exist yet, the process creates the file and kills itself with SIGKILL: a worker dying mid-job,
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
@@ -25,12 +27,14 @@ class DyingConfig(fake_algo.FakeConfig):
     algo: str = "dying"
     die_marker: str = ""
     die_at_episode: int = 30
+    sleep_s: float = 0.0
 
 
 def make_train(cfg: DyingConfig, env: Any) -> SimpleNamespace:
     inner = fake_algo.make_train(cfg, env)
 
     def maybe_die(episodes: np.ndarray) -> None:
+        time.sleep(cfg.sleep_s)
         marker = Path(cfg.die_marker)
         if cfg.die_marker and np.max(episodes) >= cfg.die_at_episode and not marker.exists():
             marker.write_text(str(os.getpid()))

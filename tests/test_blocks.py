@@ -14,7 +14,7 @@ from pathlib import Path
 import jax
 import pytest
 
-from macmarl import blocks, runs, status
+from macmarl import blocks, experiment, runs, status
 from macmarl.cli import main
 from macmarl.experiment import resolve_config, train
 
@@ -58,16 +58,19 @@ def test_procs_2_equals_procs_1(fake_algo, tmp_path):
     assert main(["train", "--resume", str(tmp_path / "p2"), "--quiet"]) == 0
 
 
-def test_sigint_then_resume_equals_uninterrupted(fake_algo, tmp_path):
+def test_sigint_then_resume_equals_uninterrupted(monkeypatch, tmp_path):
+    # the trivial algorithm sleeping 0.5 s per chunk: 20 chunks, time enough to signal it midway
+    monkeypatch.setitem(experiment.ALGOS, "dying", experiment.AlgoEntry("dying_algo", "DyingConfig"))
     run = tmp_path / "p2"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
     code = ("import sys, experiment_patch; from macmarl.cli import main; sys.exit(main(sys.argv[1:]))")
     (tmp_path / "experiment_patch.py").write_text(
         "from macmarl import experiment\n"
-        "experiment.ALGOS['fake'] = experiment.AlgoEntry('fake_algo', 'FakeConfig')\n")
+        "experiment.ALGOS['dying'] = experiment.AlgoEntry('dying_algo', 'DyingConfig')\n")
     env["PYTHONPATH"] += os.pathsep + str(tmp_path)
-    long = ["--episodes", "4000"]
-    proc = subprocess.Popen([sys.executable, "-c", code, *ARGS, *long, "--procs", "2", "--out", str(run)], env=env,
+    args = [a if a != "fake" else "dying" for a in ARGS]
+    long = ["--episodes", "200", "--set", "sleep_s=0.5"]
+    proc = subprocess.Popen([sys.executable, "-c", code, *args, *long, "--procs", "2", "--out", str(run)], env=env,
                             stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 240
     while time.time() < deadline and not all(
@@ -80,8 +83,8 @@ def test_sigint_then_resume_equals_uninterrupted(fake_algo, tmp_path):
     assert f"macmarl train --resume {run}" in err
     assert status.read(run).state == status.KILLED
     done = [max(r["episodes"] for r in runs.read_metrics(run / "blocks" / b)) for b in ("seeds-2-4", "seeds-5-6")]
-    assert max(done) < 4000  # stopped midway
+    assert max(done) < 200  # stopped midway
     assert main(["train", "--resume", str(run), "--quiet", "--checkpoint-every", "0"]) == 0
     assert status.read(run).state == status.COMPLETE
-    assert main([*ARGS, *long, "--out", str(tmp_path / "p1")]) == 0
+    assert main([*args, *long[:2], "--set", "sleep_s=0", "--out", str(tmp_path / "p1")]) == 0
     assert_same_run(run, tmp_path / "p1")

@@ -108,3 +108,31 @@ def test_cli_reproduce(figure_file, tmp_path, capsys):
     assert "| box-pushing-4x4 | Slow walk | 20 / 20 |" in printed
     assert (tmp_path / "cli" / "tiny.png").is_file() and (tmp_path / "cli" / "tiny-final-returns.csv").is_file()
     assert main(["reproduce", "fig99"]) == 2
+
+
+# Measured on the 2-core development machine under load (load average ~12, four engineers):
+# about 4.5 min per (panel, method) job on Box Pushing, so the 36 jobs of fig10 take hours, far
+# more than a CI budget; see docs/benchmarks.md. The timeout is what it takes, with a margin.
+FIG10_TIMEOUT_S = 4 * 3600
+
+
+@pytest.mark.slow
+def test_reproduce_fig10_end_to_end(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "fig10"
+    done = subprocess.run([sys.executable, "-m", "macmarl", "reproduce", "fig10", "--episodes-scale", "0.02",
+                           "--seeds", "2", "--out", str(out)], capture_output=True, text=True,
+                          timeout=FIG10_TIMEOUT_S)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert (out / "fig10.png").stat().st_size > 50_000
+    with open(out / "fig10-final-returns.csv") as f:
+        table = list(csv.DictReader(f))
+    fig = load_figure("fig10")
+    assert len(table) == len(fig.panels) * len(fig.methods)
+    for row in table:
+        budget = round(next(p.episodes for p in fig.panels if p.env == row["env"]) * 0.02)
+        assert int(row["episodes_total"]) == budget and int(row["episodes"]) >= budget
+        assert np.isfinite([float(row["seed_0"]), float(row["seed_1"])]).all()
+    assert "| warehouse-e | Mac-IAICC |" in (out / "fig10-final-returns.md").read_text()

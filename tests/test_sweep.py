@@ -3,6 +3,8 @@ local Ray head whose worker dies once mid-job."""
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import shutil
 import signal
@@ -136,13 +138,14 @@ def ray_head(monkeypatch):
         if head.poll() is None:
             os.killpg(head.pid, signal.SIGTERM)  # the head and everything it started (its own session)
         try:
-            head.wait(timeout=30)
+            head.wait(timeout=5)
         except subprocess.TimeoutExpired:
             os.killpg(head.pid, signal.SIGKILL)
             head.wait()
         leftover = subprocess.run(["pgrep", "-g", str(head.pid)], capture_output=True, text=True).stdout.split()
         for pid in leftover:  # processes of that group that outlived the head
-            os.kill(int(pid), signal.SIGKILL)
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(int(pid), signal.SIGKILL)
         shutil.rmtree(temp, ignore_errors=True)
 
 
@@ -156,7 +159,7 @@ def test_ray_sweep_survives_a_dead_worker(fake_algo, ray_head, tmp_path, monkeyp
                  "--checkpoint-every", "0"]) == 0
     assert marker.is_file()  # a worker really died mid-job ...
     dying = out / "box-pushing-4x4" / "dying"
-    sessions = __import__("json").loads((dying / "status.json").read_text())["sessions"]
+    sessions = json.loads((dying / "status.json").read_text())["sessions"]
     assert len(sessions) == 2 and sessions[0]["pid"] == int(marker.read_text())  # ... and the retry resumed
     assert main(["sweep", str(tmp_path / "ray.yaml"), "--out", str(tmp_path / "local")]) == 0
     for job in ("dying", "fast"):

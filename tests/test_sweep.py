@@ -104,14 +104,19 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture
-def ray_head(monkeypatch):
+@pytest.fixture(scope="module")
+def ray_head():
     """A Ray head on loopback in its own process group, its workers importing the tests' algorithms;
     no token authentication (loopback only), in the head and in this driver alike."""
+    with pytest.MonkeyPatch.context() as monkeypatch:
+        monkeypatch.setenv("RAY_AUTH_MODE", "disabled")  # before Ray is imported: it reads the mode once
+        monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
+        yield from _ray_head()
+
+
+def _ray_head():
     import tempfile
 
-    monkeypatch.setenv("RAY_AUTH_MODE", "disabled")  # before Ray is imported: it reads the mode once
-    monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
     ray = pytest.importorskip("ray")
     port = free_port()
     temp = tempfile.mkdtemp(prefix="rayt", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
@@ -166,3 +171,21 @@ def test_ray_sweep_survives_a_dead_worker(fake_algo, ray_head, tmp_path, monkeyp
         a = strip_wall(runs.read_metrics(out / "box-pushing-4x4" / job))
         b = strip_wall(runs.read_metrics(tmp_path / "local" / "box-pushing-4x4" / job))
         assert a == b and len(a) == 2 * 5
+
+
+def test_reproduce_on_ray(fake_algo, ray_head, tmp_path, monkeypatch):
+    from test_reproduce import FIGURE
+
+    from macmarl.reproduce import reproduce
+
+    configs = tmp_path / "configs"
+    for env in ("box-pushing-4x4", "box-pushing-6x6"):
+        (configs / env).mkdir(parents=True)
+        (configs / env / "fake.yaml").write_text("eval_freq: 10\nn_envs: 2\n")
+    monkeypatch.setattr(experiment, "CONFIG_DIR", configs)
+    (tmp_path / "tiny.yaml").write_text(FIGURE)
+    on_ray = reproduce(tmp_path / "tiny.yaml", seeds=2, out=tmp_path / "ray", ray=ray_head, report=lambda line: None)
+    local = reproduce(tmp_path / "tiny.yaml", seeds=2, out=tmp_path / "local", report=lambda line: None)
+    assert on_ray.figure.is_file()
+    assert on_ray.table_csv.read_text() == local.table_csv.read_text()
+    assert on_ray.table_md.read_text() == local.table_md.read_text()

@@ -110,10 +110,11 @@ def test_cli_reproduce(figure_file, tmp_path, capsys):
     assert main(["reproduce", "fig99"]) == 2
 
 
-# Measured on the 2-core development machine under load (load average ~12, four engineers):
-# about 4.5 min per (panel, method) job on Box Pushing, so the 36 jobs of fig10 take hours, far
-# more than a CI budget; see docs/benchmarks.md. The timeout is what it takes, with a margin.
-FIG10_TIMEOUT_S = 4 * 3600
+# Measured on the 2-core development machine under load (load average 9-12, four engineers at
+# work): 1 to 9 min per Box Pushing job and about 13 min per Overcooked job, so the 36 jobs of
+# fig10 take hours, far more than a CI budget (docs/benchmarks.md). The timeout is what that
+# measurement projects, with a margin.
+FIG10_TIMEOUT_S = 5 * 3600
 
 
 @pytest.mark.slow

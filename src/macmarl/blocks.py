@@ -7,8 +7,9 @@ Each block is an ordinary run directory ``RUN/blocks/seeds-A-B`` trained by a ch
 ``RUN`` gets what one process training all the seeds writes: ``metrics.csv`` (rows in the same
 order), ``summary.json``, final and best parameters (seed axis concatenated), the learning curve
 and ``status.json``. Per seed, the metrics and parameters equal a one-process run's wherever a
-seed's computation does not depend on how many seeds are vmapped beside it (tested on the
-trivial algorithm; see docs/decisions.md). ``wall_s`` is the slowest block's training time.
+seed's computation does not depend on how many seeds are vmapped beside it (bit for bit on the
+trivial algorithm; a real learner's single-seed block can differ in the last bits, see
+docs/decisions.md). ``wall_s`` is the slowest block's training time.
 """
 
 from __future__ import annotations

@@ -146,7 +146,11 @@ def run_on_ray(jobs: Sequence[Job], address: str, report: Callable[[str], None] 
         ready, pending = ray.wait(pending, num_returns=1, timeout=poll_s)
         for ref in ready:
             i = refs[ref]
-            outcomes[i] = ray.get(ref)  # a task that failed for good raises here, naming its error
+            try:
+                outcomes[i] = ray.get(ref)
+            except ray.exceptions.RayError as err:  # failed for good: a Python error, or out of retries
+                raise SweepError(f"job {jobs[i].name} failed on Ray ({type(err).__name__}); run the sweep again "
+                                 f"to resume it. {str(err).strip().splitlines()[-1][:300]}") from None
             show.finish(i, outcomes[i])
         if not ready:
             for ref in pending:

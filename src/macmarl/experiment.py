@@ -69,6 +69,8 @@ ALGOS: dict[str, AlgoEntry] = {
     "mac-cac": AlgoEntry("macmarl.algos.actor_critic", "ActorCriticConfig"),
     "naive-mac-iacc": AlgoEntry("macmarl.algos.actor_critic", "ActorCriticConfig"),
     "mac-iaicc": AlgoEntry("macmarl.algos.actor_critic", "ActorCriticConfig"),
+    "mac-ippo": AlgoEntry("macmarl.algos.ppo", "PPOConfig"),
+    "mac-mappo": AlgoEntry("macmarl.algos.ppo", "PPOConfig"),
 }
 
 

@@ -1,4 +1,4 @@
-"""Learning check of the actor-critic methods on Box Pushing (paper Figures 9–10 setting).
+"""Learning check of the actor-critic methods and macro-action PPO on Box Pushing (paper Figures 9–10 setting).
 
 Trains each (env, method) pair over several seeds (vmapped in one process) with its preset from
 ``configs/`` (spec §11), prints the final evaluation return of every seed against the optimum,
@@ -8,11 +8,13 @@ under ``--out``. ``--set field=value`` overrides a config field in every run (e.
 
     python benchmarks/learn_actor_critic.py --seeds 5 --episodes 40000
     python benchmarks/learn_actor_critic.py --only 6x6:mac-cac 6x6:mac-iaicc --episodes 1000
+    python benchmarks/learn_actor_critic.py --only 6x6:mac-mappo 6x6:mac-iaicc --seeds 20 --first-seed 100
 
 Acceptance (issue 4): on 6x6 Mac-CAC and Mac-IAICC reach >= 0.9 x optimal in >= 4/5 seeds; on
 10x10 and 14x14 Mac-IAICC reaches >= 0.85 x optimal in >= 4/5 seeds; primitive IAC and CAC on 6x6
 stay below 0.5 x optimal. Mac-IAC (6x6) and Naive Mac-IACC (10x10, 14x14) are reported for
-comparison without a bar.
+comparison without a bar. Issue 14: Mac-MAPPO reaches >= 0.9 x optimal in >= 16/20 seeds on 6x6,
+10x10 and 14x14 (Mac-IPPO on 6x6 without a bar).
 """
 
 from __future__ import annotations
@@ -38,6 +40,11 @@ RUNS = [
     (10, "naive-mac-iacc", False, None),
     (14, "mac-iaicc", False, (">=", 0.85)),
     (14, "naive-mac-iacc", False, None),
+    # macro-action PPO (issue 14): the bar for mac-mappo is 0.9 x optimal on every size
+    (6, "mac-mappo", False, (">=", 0.9)),
+    (6, "mac-ippo", False, None),
+    (10, "mac-mappo", False, (">=", 0.9)),
+    (14, "mac-mappo", False, (">=", 0.9)),
 ]
 
 

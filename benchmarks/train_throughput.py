@@ -5,12 +5,14 @@ For each method and seed count, the paper preset is built and whole training chu
 (``update(state, k)``, vmapped over seeds, state donated) are timed after a compiling call.
 Value-based: the replay is first filled past ``start_train`` (untimed); the pure update is one
 gradient iteration (``learn``) on one sampled batch. Actor-critic: the pure update is ``learn``
-on one freshly collected on-policy batch of ``train_freq`` episodes. ``overhead`` = (time per
+on one freshly collected on-policy batch of ``train_freq`` episodes (PPO: the whole update, its
+``epochs`` × ``minibatches`` steps). ``overhead`` = (time per
 gradient iteration inside training) / (time of one pure gradient iteration), same process;
 ``budget_h`` = hours to train all seeds to the preset's ``total_episodes`` at the measured rate.
 
     python benchmarks/train_throughput.py --env box-pushing-8x8 --algos mac-dec-q mac-cen-q --seeds 1 20
     python benchmarks/train_throughput.py --env box-pushing-6x6 --algos mac-iaicc --seeds 1 20 --chunk 20
+    python benchmarks/train_throughput.py --env box-pushing-6x6 --algos mac-iaicc mac-mappo mac-ippo --seeds 20 --chunk 20
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from macmarl.algos.ppo import PPOConfig
 from macmarl.algos.value_based import ValueConfig, hysteresis
 from macmarl.collect import collect
 from macmarl.experiment import algo_entry, make_env, resolve_config
@@ -49,6 +52,9 @@ def pure_update_s(algo, cfg, state, keys) -> float:
     eps = jnp.full(len(keys), 0.5)
     batch = jax.jit(jax.vmap(lambda s, k: collect(algo.env, algo.make_act(s.actor.params, 0.5), algo.carry0, k,
                                                   cfg.train_freq)))(state, keys)
+    if isinstance(cfg, PPOConfig):  # the whole PPO update: epochs x minibatches steps of every net
+        learn = jax.vmap(lambda s, b, e, k: algo.learn(s, b, e, jnp.float32(cfg.entropy_coef), k))
+        return timed(jax.jit(learn), state, batch, eps, keys, reps=30)[1]
     return timed(jax.jit(jax.vmap(algo.learn)), state.actor, state.critic, batch, eps, reps=30)[1]
 
 

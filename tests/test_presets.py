@@ -15,6 +15,7 @@ import yaml
 
 from macmarl import experiment
 from macmarl.algos.actor_critic import ActorCriticConfig
+from macmarl.algos.ppo import PPOConfig
 from macmarl.algos.value_based import ValueConfig
 from macmarl.cli import main
 from macmarl.envs import make, names
@@ -22,6 +23,7 @@ from macmarl.figures import Figure, FigureError, figure_names, figures, load_fig
 
 AC = ("mac-iac", "mac-cac", "naive-mac-iacc", "mac-iaicc")
 VB = ("mac-dec-q", "mac-cen-q", "mac-dec-ddrqn", "parallel-mac-dec-ddrqn")
+PPO = ("mac-ippo", "mac-mappo")
 SHIPPED = [(env, name) for env, name in experiment.presets() if env in names()]
 
 
@@ -36,12 +38,13 @@ def test_every_preset_resolves_and_names_its_source(env, name):
     algo, primitive = split(name)
     cfg = experiment.resolve_config(env, algo, primitive=primitive)
     assert cfg.env == env and cfg.algo == algo and cfg.primitive == primitive
-    assert isinstance(cfg, ActorCriticConfig if algo in AC else ValueConfig)
+    assert isinstance(cfg, ActorCriticConfig if algo in AC else PPOConfig if algo in PPO else ValueConfig)
     built = experiment.make_env(cfg)
     assert built.primitive == primitive
     text = experiment.preset_path(env, algo, primitive).read_text()
     first = text.splitlines()[0]
-    assert first.startswith("# ") and ("section 11" in first or "14.1" in first), first
+    source = ("docs/decisions.md",) if algo in PPO else ("section 11", "14.1")  # PPO: no script cell
+    assert first.startswith("# ") and any(s in first for s in source), first
     # YAML 1.1 reads 3e-05 (no dot) as a string: every number in a preset must load as a number
     assert not [k for k, v in yaml.safe_load(text).items() if isinstance(v, str) and re.fullmatch(r"[-+.\deE]+", v)]
     if algo in AC:  # the reference runner's batches, like the paper's curves (docs/decisions.md)
@@ -66,12 +69,16 @@ EXPECTED = (
     + [(f"warehouse-{s}", a) for s in ("a", "b", "c", "d", "e", "ablation") for a in AC]
     + [(f"warehouse-{s}", a) for s in "abe" for a in VB]
     + [("warehouse-b-3robots", "mac-iaicc"), ("warehouse-b-3robots", "naive-mac-iacc")]
+    # macro-action PPO (issue 14, no script cells): every env of a figure panel where Mac-IAICC appears
+    + [(f"box-pushing-{n}x{n}", a) for n in (6, 8, 10, 12, 14) for a in PPO]
+    + [(f"warehouse-{s}", a) for s in "abcde" for a in PPO]
+    + [(f"overcooked-{m}", a) for m in "ab" for a in PPO]
 )
 
 
 def test_every_spec_cell_has_a_preset_and_nothing_else_ships():
-    # Box Pushing 30 + 30, Overcooked 2 x 12, Warehouse 24 + 12 + 2
-    assert len(set(EXPECTED)) == len(EXPECTED) == 122
+    # Box Pushing 30 + 30, Overcooked 2 x 12, Warehouse 24 + 12 + 2, PPO 2 x (5 + 5 + 2)
+    assert len(set(EXPECTED)) == len(EXPECTED) == 146
     assert sorted(set(SHIPPED) - set(EXPECTED)) == [] and sorted(set(EXPECTED) - set(SHIPPED)) == []
 
 
@@ -238,9 +245,11 @@ def test_figure_panels_and_methods(shipped):
     assert [[p.env for p in row] for row in fig10.rows] == [
         ["box-pushing-6x6", "box-pushing-14x14", "overcooked-a", "overcooked-b"],
         [f"warehouse-{s}" for s in "abcde"]]
-    assert [m.algo for m in fig10.methods] == ["mac-iac", "mac-cac", "naive-mac-iacc", "mac-iaicc"]
+    assert [m.algo for m in fig10.methods] == ["mac-iac", "mac-cac", "naive-mac-iacc", "mac-iaicc", "mac-ippo",
+                                               "mac-mappo"]
     fig13 = shipped["fig13"]
-    assert [m.algo for m in fig13.methods] == ["mac-iaicc", "parallel-mac-dec-ddrqn"]
+    assert [m.algo for m in fig13.methods] == ["mac-iaicc", "mac-ippo", "mac-mappo", "parallel-mac-dec-ddrqn"]
+    assert [m.algo for m in shipped["fig12"].methods] == ["mac-iaicc", "mac-ippo", "mac-mappo", "mac-dec-ddrqn"]
     assert [p.env for p in fig13.panels] == ["overcooked-a", "overcooked-b", "warehouse-a", "warehouse-b"]
     assert {(m.algo, m.primitive) for m in shipped["fig7"].methods} == {
         (a, p) for a in ("mac-dec-q", "mac-cen-q") for p in (False, True)}

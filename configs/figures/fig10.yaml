@@ -7,6 +7,8 @@
 # Warehouse-B runs the spec's OSD-T-v0 env (2 mobile robots) for every method, although the script cells of
 # Mac-IAICC and Naive Mac-IACC ran OSD-T-v1 (configs/warehouse-b-3robots/ has those; warehouse.md 14.3, 15).
 # Budgets are the cells' episode counts.
+# Mac-IPPO and Mac-MAPPO (macro-action PPO, issue 14; not in the paper) run beside Mac-IAICC: presets
+# configs/<env>/mac-ippo.yaml and mac-mappo.yaml (docs/decisions.md).
 title: "Fig. 10: macro-action asynchronous actor-critic methods"
 seeds: 20
 methods:
@@ -14,6 +16,8 @@ methods:
   - {label: Mac-CAC, algo: mac-cac}
   - {label: Naive Mac-IACC, algo: naive-mac-iacc}
   - {label: Mac-IAICC, algo: mac-iaicc}
+  - {label: Mac-IPPO, algo: mac-ippo}
+  - {label: Mac-MAPPO, algo: mac-mappo}
 rows:
   - - {env: box-pushing-6x6, episodes: 40000, optimal: 270.6055}
     - {env: box-pushing-14x14, episodes: 40000, optimal: 215.6859}

@@ -19,7 +19,7 @@ its pieces); only the update differs. Per agent ``i`` with finished macro-action
   every learner here); critic targets ``Ĝ_k = A_k + V_k``;
 * for ``epochs`` passes over ``minibatches`` random splits of the batch's episodes (whole
   sequences, the nets are recurrent): the clipped surrogate
-  ``−mean_ℓ min(ρ·Â, clip(ρ, 1 ± clip_eps)·Â) − w_H·mean_ℓ H(π)`` with
+  ``−mean_ℓ min(ρ·Â, clip(ρ, 1 ± clip_eps)·Â) − w_H·mean_ℓ H(π)`` (H of the net's own π) with
   ``ρ = π_θ(m|h) / π_old(m|h)`` for each actor, and ``mean_ℓ (V[b] − Ĝ)²`` (optionally the
   clipped-value maximum) for each critic; each net steps its own optimizer (grad-norm clipping
   per agent's net).
@@ -254,9 +254,11 @@ def make_train(cfg: PPOConfig, env: MacroEnv) -> PPO:
     B, M = cfg.train_freq, cfg.minibatches
 
     def behaviour_log_probs(params: Any, s: ac.Stream, eps: Array) -> tuple[Array, Array]:
-        """``log π_ε(m_i | h)`` of the executed action at every step and the entropy, ``[n_actors, B, T]``."""
-        logp = ac.mixture_log_probs(base.actor_logits(params, s), eps, real[:, None, None])
-        return take(logp, s.action), ac.entropy(logp, real[:, None, None])
+        """``log π_ε(m_i | h)`` of the executed action at every step and the entropy of π (the net's
+        own distribution, not the ε-mixture: the bonus keeps π itself stochastic), ``[n_actors, B, T]``."""
+        logits, mask = base.actor_logits(params, s), real[:, None, None]
+        logp = ac.mixture_log_probs(logits, eps, mask)
+        return take(logp, s.action), ac.entropy(ac.mixture_log_probs(logits, 0.0, mask), mask)
 
     def values(params: Any, s: ac.Stream, vn: ValueNorm) -> tuple[Array, Array]:
         """Denormalized predictions at the loss steps ``V[b[t]]`` and next values ``V'[t]``, ``[C, B, T]``."""

@@ -11,6 +11,10 @@ gradient iteration inside training) / (time of one pure gradient iteration), sam
 
     python benchmarks/train_throughput.py --env box-pushing-8x8 --algos mac-dec-q mac-cen-q --seeds 1 20
     python benchmarks/train_throughput.py --env box-pushing-6x6 --algos mac-iaicc --seeds 1 20 --chunk 20
+    python benchmarks/train_throughput.py --workloads warehouse-a:mac-iaicc box-pushing-8x8:mac-dec-q --jsonl rows.jsonl
+
+``--workloads ENV:ALGO ...`` replaces ``--env``/``--algos`` (benchmarks/workloads.py lists the
+issue-15 set); ``--jsonl FILE`` appends every row as one JSON line.
 """
 
 from __future__ import annotations
@@ -105,19 +109,26 @@ def main() -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 20])
     p.add_argument("--chunk", type=int, default=100, help="training iterations (episodes) per timed call")
     p.add_argument("--chunks", type=int, default=3)
+    p.add_argument("--workloads", nargs="+", metavar="ENV:ALGO", help="pairs to measure instead of --env/--algos")
+    p.add_argument("--jsonl", help="append every row to this file as a JSON line")
     args = p.parse_args()
-    print(json.dumps({"jax": jax.__version__, "device": jax.devices()[0].device_kind}))
+    header = {"jax": jax.__version__, "device": jax.devices()[0].device_kind}
+    print(json.dumps(header))
+    pairs = [w.split(":") for w in args.workloads] if args.workloads else [(args.env, a) for a in args.algos]
     rows = []
-    for algo in args.algos:
+    for env_name, algo in pairs:
         for n in args.seeds:
-            row = measure(args.env, algo, n, args.chunk, args.chunks)
+            row = measure(env_name, algo, n, args.chunk, args.chunks)
             print(json.dumps(row), flush=True)
             rows.append(row)
-    print("\n| algo | seeds | env steps/s (all seeds) | per seed | episodes/s | overhead vs pure update | "
+            if args.jsonl:
+                with open(args.jsonl, "a") as f:
+                    f.write(json.dumps({**header, **row}) + "\n")
+    print("\n| env | algo | seeds | env steps/s (all seeds) | per seed | episodes/s | overhead vs pure update | "
           "hours to budget | compile s | peak RSS MB |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['algo']} | {r['seeds']} | {r['env_steps_per_s']:,.0f} | {r['env_steps_per_s_per_seed']:,.0f} | "
+        print(f"| {r['env']} | {r['algo']} | {r['seeds']} | {r['env_steps_per_s']:,.0f} | {r['env_steps_per_s_per_seed']:,.0f} | "
               f"{r['episodes_per_s']:,.1f} | {r['overhead_vs_pure_update']:.2f} | {r['budget_h']:.2f} | "
               f"{r['compile_plus_first_chunk_s']:.1f} | {r['peak_rss_mb']:,.0f} |")
 

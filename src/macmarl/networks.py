@@ -132,6 +132,9 @@ def recurrent_step(net: RecurrentNet, params: Params, h: Array, x: Array, u: Arr
     return h, net.apply(params, h, method=RecurrentNet.head)
 
 
+SCAN_UNROLL = 1  # time steps per iteration of the learning-time GRU loop (see docs/decisions.md)
+
+
 def recurrent_scan(
     net: RecurrentNet, params: Params, xs: Array, us: Array, xs_next: Array, h0: Array | None = None
 ) -> tuple[Array, Array, Array]:
@@ -148,7 +151,7 @@ def recurrent_scan(
         h = jnp.where(u, net.apply(params, h, e, method=RecurrentNet.cell), h)
         return h, h
 
-    _, hs = jax.lax.scan(body, h0, (enc, us))
+    _, hs = jax.lax.scan(body, h0, (enc, us), unroll=SCAN_UNROLL)
     ys = net.apply(params, hs, method=RecurrentNet.head)
     enc_next = net.apply(params, xs_next, method=RecurrentNet.encode)
     h_next = net.apply(params, hs, enc_next, method=RecurrentNet.cell)

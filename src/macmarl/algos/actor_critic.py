@@ -336,6 +336,7 @@ class ActorCritic:
     actor_logits: Callable
     critic_values: Callable
     learn: Callable
+    collect_round: Callable | None = None  # (actor params, ε, key) -> (batch, env steps)
 
 
 def make_train(cfg: ActorCriticConfig, env: MacroEnv) -> ActorCritic:
@@ -551,7 +552,7 @@ def make_train(cfg: ActorCriticConfig, env: MacroEnv) -> ActorCritic:
         cfg=cfg, env=env, init=init, update=update, evaluate=evaluate, greedy_act=greedy_act, carry0=carry0,
         iteration_episodes=cfg.train_freq, make_act=make_act, policy_step=policy_step, choose=choose,
         critic_step=critic_step, critic_carry0=critic_carry0, streams=streams, actor_logits=actor_logits,
-        critic_values=critic_values, learn=learn,
+        critic_values=critic_values, learn=learn, collect_round=collect_round,
     )
 
 

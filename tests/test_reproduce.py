@@ -114,10 +114,12 @@ def test_cli_reproduce(figure_file, tmp_path, capsys):
 # work): 1 to 9 min per Box Pushing job and about 13 min per Overcooked job, so the 36 jobs of
 # fig10 take hours, far more than a CI budget (docs/benchmarks.md). The timeout is what that
 # measurement projects, with a margin.
+# CI leaves it out (`-m "slow and not figure"`); run it with `python -m pytest -m figure`.
 FIG10_TIMEOUT_S = 5 * 3600
 
 
 @pytest.mark.slow
+@pytest.mark.figure
 def test_reproduce_fig10_end_to_end(tmp_path):
     import subprocess
     import sys

@@ -139,3 +139,23 @@ def test_reproduce_fig10_end_to_end(tmp_path):
         assert int(row["episodes_total"]) == budget and int(row["episodes"]) >= budget
         assert np.isfinite([float(row["seed_0"]), float(row["seed_1"])]).all()
     assert "| warehouse-e | Mac-IAICC |" in (out / "fig10-final-returns.md").read_text()
+
+
+def test_final_row_counts_seeds_at_the_bar_and_when_they_first_got_there():
+    from types import SimpleNamespace
+
+    from macmarl.reproduce import _final_row, _markdown
+
+    cell = SimpleNamespace(panel=SimpleNamespace(env="e", line=10.0),
+                           method=SimpleNamespace(label="M", algo="m", primitive=False),
+                           job=SimpleNamespace(seeds=(0, 1, 2), episodes_total=300))
+    evals = {0: [1.0, 9.0, 9.5], 1: [9.2, 3.0, 8.0], 2: [0.0, 1.0, 2.0]}  # at episodes 100, 200, 300
+    rows = [{"seed": s, "episodes": 100 * (k + 1), "eval_return": v} for s, vs in evals.items()
+            for k, v in enumerate(vs)]
+    row = _final_row(cell, rows)
+    assert row["per_seed"] == {0: 9.5, 1: 8.0, 2: 2.0} and row["reached"] == 1  # 9.5 >= 0.9 x 10 only
+    assert row["first_reached"] == {0: 200, 1: 100, 2: None}
+    fig = SimpleNamespace(title="T", name="t", seeds=(0, 1, 2))
+    assert "| e | M | 300 / 300 | 6.50 ± 2.29 | 10 | 1 / 3 | 150 (2 seeds) | 9.50, 8.00, 2.00 |" in _markdown(fig, [row])
+    cell.panel.line = None
+    assert _final_row(cell, rows)["reached"] is None

@@ -27,6 +27,7 @@ from macmarl.jobs import Job
 from macmarl.runs import atomic_write
 
 SMOOTH = 10  # evaluations averaged per point, as in the paper's figures
+BAR = 0.9  # a seed reaches the reference line at >= BAR x its return (the claims table's bar)
 
 
 class ReproduceError(MacmarlError, ValueError):
@@ -132,31 +133,50 @@ def _metrics(run: Path) -> list[dict]:
 
 
 def _final_row(cell: Cell, rows: list[dict]) -> dict:
-    """The last evaluation return of every seed of a run (NaN for seeds it has not reached)."""
+    """The last evaluation return of every seed of a run (NaN for seeds it has not reached) and,
+    against the panel's line, how many seeds end at >= ``BAR`` x it and when each first got there."""
     last = max((r["episodes"] for r in rows), default=None)
     by_seed = {int(r["seed"]): r["eval_return"] for r in rows if r["episodes"] == last}
     per_seed = [by_seed.get(s, float("nan")) for s in cell.job.seeds]
     values = np.asarray(per_seed, dtype=float)
     present = values[~np.isnan(values)]
+    line = cell.panel.line
+    first: dict[int, int] = {}
+    if line is not None:
+        for r in sorted(rows, key=lambda r: r["episodes"]):
+            if r["eval_return"] >= BAR * line:
+                first.setdefault(int(r["seed"]), int(r["episodes"]))
     return {"env": cell.panel.env, "method": cell.method.label, "algo": cell.method.algo,
             "primitive": cell.method.primitive, "episodes": None if last is None else int(last),
             "episodes_total": cell.job.episodes_total,
             "mean": float(present.mean()) if present.size else float("nan"),
             "se": float(plots.standard_error(present)) if present.size else float("nan"),
-            "per_seed": dict(zip(cell.job.seeds, per_seed)), "line": cell.panel.line}
+            "per_seed": dict(zip(cell.job.seeds, per_seed)), "line": line,
+            "reached": None if line is None else int(np.sum(present >= BAR * line)),
+            "first_reached": {s: first.get(s) for s in cell.job.seeds}}
+
+
+def _first_reached(r: dict) -> str:
+    """Median episodes at which the seeds that ever reached the bar first did, and how many."""
+    firsts = [e for e in r["first_reached"].values() if e is not None]
+    return f"{np.median(firsts):g} ({len(firsts)} seeds)" if firsts else "never"
 
 
 def _markdown(fig: Figure, rows: list[dict]) -> str:
     lines = [f"# {fig.title}: final evaluation return", "",
              f"Mean ± 1 s.e. over {len(fig.seeds)} seeds of each run's last evaluation "
-             f"(`{fig.name}`; episodes trained / budget).", "",
-             "| env | method | episodes | final return | reference | per seed |",
-             "|---|---|---|---|---|---|"]
+             f"(`{fig.name}`; episodes trained / budget). \"reached\": seeds whose last evaluation is "
+             f">= {BAR:g} x the reference; \"first\": median episodes of the first evaluation at or above it, "
+             f"over the seeds that had one.", "",
+             "| env | method | episodes | final return | reference | reached | first | per seed |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         done = "not run" if r["episodes"] is None else f"{r['episodes']} / {r['episodes_total']}"
-        ref = "" if r["line"] is None else f"{r['line']:g}"
+        ref, reached, first = ("", "", "") if r["line"] is None else (
+            f"{r['line']:g}", f"{r['reached']} / {len(r['per_seed'])}", _first_reached(r))
         seeds = ", ".join(f"{v:.2f}" for v in r["per_seed"].values())
-        lines.append(f"| {r['env']} | {r['method']} | {done} | {r['mean']:.2f} ± {r['se']:.2f} | {ref} | {seeds} |")
+        lines.append(f"| {r['env']} | {r['method']} | {done} | {r['mean']:.2f} ± {r['se']:.2f} | {ref} | {reached} "
+                     f"| {first} | {seeds} |")
     return "\n".join(lines) + "\n"
 
 
@@ -164,8 +184,9 @@ def _csv(rows: list[dict], seeds: Sequence[int]) -> str:
     buf = io.StringIO()
     writer = csv.writer(buf)
     writer.writerow(["env", "method", "algo", "primitive", "episodes", "episodes_total", "mean", "se", "reference",
-                     *(f"seed_{s}" for s in seeds)])
+                     "reached", *(f"seed_{s}" for s in seeds), *(f"first_reached_{s}" for s in seeds)])
     for r in rows:
         writer.writerow([r["env"], r["method"], r["algo"], r["primitive"], r["episodes"], r["episodes_total"],
-                         r["mean"], r["se"], r["line"], *(r["per_seed"].get(s) for s in seeds)])
+                         r["mean"], r["se"], r["line"], r["reached"], *(r["per_seed"].get(s) for s in seeds),
+                         *(r["first_reached"].get(s) for s in seeds)])
     return buf.getvalue()

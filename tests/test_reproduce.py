@@ -157,5 +157,6 @@ def test_final_row_counts_seeds_at_the_bar_and_when_they_first_got_there():
     assert row["first_reached"] == {0: 200, 1: 100, 2: None}
     fig = SimpleNamespace(title="T", name="t", seeds=(0, 1, 2))
     assert "| e | M | 300 / 300 | 6.50 ± 2.29 | 10 | 1 / 3 | 150 (2 seeds) | 9.50, 8.00, 2.00 |" in _markdown(fig, [row])
+    assert _final_row(cell, [])["reached"] is None  # a run not started yet
     cell.panel.line = None
     assert _final_row(cell, rows)["reached"] is None

@@ -152,7 +152,7 @@ def _final_row(cell: Cell, rows: list[dict]) -> dict:
             "mean": float(present.mean()) if present.size else float("nan"),
             "se": float(plots.standard_error(present)) if present.size else float("nan"),
             "per_seed": dict(zip(cell.job.seeds, per_seed)), "line": line,
-            "reached": None if line is None else int(np.sum(present >= BAR * line)),
+            "reached": None if line is None or not present.size else int(np.sum(present >= BAR * line)),
             "first_reached": {s: first.get(s) for s in cell.job.seeds}}
 
 
@@ -172,8 +172,9 @@ def _markdown(fig: Figure, rows: list[dict]) -> str:
              "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         done = "not run" if r["episodes"] is None else f"{r['episodes']} / {r['episodes_total']}"
-        ref, reached, first = ("", "", "") if r["line"] is None else (
-            f"{r['line']:g}", f"{r['reached']} / {len(r['per_seed'])}", _first_reached(r))
+        ref = "" if r["line"] is None else f"{r['line']:g}"
+        reached, first = ("", "") if r["reached"] is None else (f"{r['reached']} / {len(r['per_seed'])}",
+                                                                _first_reached(r))
         seeds = ", ".join(f"{v:.2f}" for v in r["per_seed"].values())
         lines.append(f"| {r['env']} | {r['method']} | {done} | {r['mean']:.2f} ± {r['se']:.2f} | {ref} | {reached} "
                      f"| {first} | {seeds} |")

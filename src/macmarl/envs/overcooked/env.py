@@ -152,18 +152,25 @@ class OvercookedState:
 
 
 # ----------------------------------------------------------------------------- small helpers
-# Reads and writes at traced cells or indices go through one-hot masks rather than gathers and
-# scatters: on these tiny arrays that fuses under vmap and is much faster (results identical for
-# cells inside the grid, the only ones the env uses).
+# Cells are read with a gather at their flat index (fused under vmap, one element per read) and
+# written through a one-hot mask over the 49 cells (elementwise: scatters do not fuse on CPU).
+# Both are exact for cells inside the grid, the only ones the env uses.
+_FLAT = np.arange(SIZE * SIZE, dtype=np.int32).reshape(SIZE, SIZE)
+
+
+def _flat(cell: Array) -> Array:
+    """Flat index ``row * 7 + col`` of ``cell [..., 2]``."""
+    return cell[..., 0] * SIZE + cell[..., 1]
+
+
 def _onehot_cell(cell: Array) -> Array:
     """``[..., 7, 7]`` mask of ``cell [..., 2]``."""
-    rows = jnp.arange(SIZE)[:, None] == cell[..., 0, None, None]
-    cols = jnp.arange(SIZE)[None, :] == cell[..., 1, None, None]
-    return rows & cols
+    return jnp.asarray(_FLAT) == _flat(cell)[..., None, None]
 
 
 def _cell(grid: Array, cell: Array) -> Array:
-    return jnp.sum(jnp.where(_onehot_cell(cell), grid, 0), axis=(-2, -1)).astype(grid.dtype)
+    """Code of ``grid [7, 7]`` at ``cell [..., 2]``."""
+    return grid.reshape(-1)[_flat(cell)]
 
 
 def _set(grid: Array, cell: Array, value: Array) -> Array:
@@ -387,27 +394,32 @@ def transition(kit: Kitchen, actions: Array) -> tuple[Kitchen, Array, Array]:
         kit = jax.tree.map(lambda a, b: jnp.where(interacts[i], a, b), new, kit)
         reward, served = reward + jnp.where(interacts[i], dr, 0.0), served | (interacts[i] & srv)
 
+    # The walking changes the grid only by moving agent codes, which always lie exactly on the
+    # agents' cells: it is resolved on the positions and the grid without agents, then the
+    # agents are written back.
+    ground = jnp.where(kit.grid == AGENT, FLOOR, kit.grid)
+
     def slot(n: int, carry: tuple) -> tuple:
-        grid, pos, moved = carry
+        pos, moved = carry
         i = n % NUM_AGENTS
         active = ~moved[i]
         here, target = pos[i], pos[i] + dirs[actions[i]]
-        walk = active & (_cell(grid, target) == FLOOR)
         others = _same(pos, target) & (jnp.arange(NUM_AGENTS) != i)
+        walk = active & (_cell(ground, target) == FLOOR) & ~jnp.any(others)
         j = jnp.argmax(others)
         waits = active & jnp.any(others) & ~_get(moved, j)
         swap = waits & _get(moving, j) & _same(_get(pos, j) + dirs[_get(actions, j)], here)
-        grid = jnp.where(walk, _set(_set(grid, here, FLOOR), target, AGENT), grid)
         pos = jnp.where(walk | swap, pos.at[i].set(target), pos)
         pos = jnp.where(swap, _put(pos, j, here), pos)
         moved = jnp.where(active, moved.at[i].set(~waits | swap), moved)
         moved = jnp.where(swap, _put(moved, j, True), moved)
-        return grid, pos, moved
+        return pos, moved
 
-    carry = (kit.grid, kit.agent_pos, ~moving | interacts)
+    carry = (kit.agent_pos, ~moving | interacts)
     for n in range(3 * NUM_AGENTS):
         carry = slot(n, carry)
-    grid, pos, _ = carry
+    pos, _ = carry
+    grid = jnp.where(jnp.any(_onehot_cell(pos), axis=0), AGENT, ground)
     return sync_positions(kit.replace(grid=grid, agent_pos=pos)), reward, served
 
 

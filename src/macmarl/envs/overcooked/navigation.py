@@ -54,6 +54,15 @@ def _ancestors(pos: Array) -> Array:
     return jnp.where(anc >= 0, anc, CAPACITY)
 
 
+def _write(heap: Array, path: Array, vals: Array) -> Array:
+    """``heap`` with the slots ``path`` (distinct, or :data:`CAPACITY` for none) set to ``vals``;
+    masked writes rather than a scatter, so that XLA on CPU fuses them with the search step."""
+    slots = jnp.arange(CAPACITY, dtype=jnp.int32)
+    for k in range(path.shape[0]):
+        heap = jnp.where(slots == path[k], vals[k], heap)
+    return heap
+
+
 def _sift_up(heap: Array, path: Array, node: Array) -> Array:
     """Put ``node`` into the hole at ``path[0]`` and sift it towards the root: along ``path``
     (the hole's ancestors, nearest first), parents move down while ``node`` precedes them."""
@@ -63,7 +72,7 @@ def _sift_up(heap: Array, path: Array, node: Array) -> Array:
     levels = jnp.arange(_DEPTH + 1)
     shifted = jnp.concatenate([vals[1:], vals[-1:]])
     new = jnp.where(levels < lift, shifted, jnp.where(levels == lift, node, vals))
-    return heap.at[path].set(new, mode="drop")
+    return _write(heap, path, new)
 
 
 def _pop(heap: Array, size: Array) -> tuple[Array, Array, Array]:
@@ -84,7 +93,7 @@ def _pop(heap: Array, size: Array) -> tuple[Array, Array, Array]:
     path = _ancestors(pos)
     vals = heap[jnp.minimum(path, CAPACITY - 1)]
     below = jnp.concatenate([vals[:1], vals[:-1]])  # each slot takes its child on the path
-    heap = heap.at[path].set(below, mode="drop")
+    heap = _write(heap, path, below)
     return _sift_up(heap, path, last), size, result
 
 
@@ -118,7 +127,8 @@ def search(
 
     heap = jnp.zeros((CAPACITY,), jnp.int32).at[0].set(_pack(2 * h[scell], 0, scell, 0))
     size = jnp.where(active, 1, 0).astype(jnp.int32)
-    visited = jnp.zeros((CELLS,), bool).at[scell].set(True)
+    cells = jnp.arange(CELLS, dtype=jnp.int32)
+    visited = cells == scell
 
     def cond(carry: tuple) -> Array:
         _, size, _, found, _ = carry
@@ -141,7 +151,7 @@ def search(
             # A skipped push scatters only to the dropped slot, so no whole-heap select.
             heap = _sift_up(heap, jnp.where(push, _ancestors(size), CAPACITY), node)
             size = size + push
-            visited = visited.at[nb].set(visited[nb] | push)
+            visited = visited | ((cells == nb) & push)
             hit = fresh & (nb == tcell)
             return heap, size, visited, found | hit, jnp.where(hit, move, result)
 

@@ -445,9 +445,10 @@ def update_beliefs(
 def belief_map(layout: Array, bpos: Array) -> Array:
     """Agent's belief map M_i: entity codes written over the static layout in entity order
     (a later entity hides an earlier one on the same cell)."""
+    flat = _flat(bpos)
     codes = layout
     for e in range(NUM_ENTITIES):  # unrolled writes: elementwise, fused under vmap
-        codes = jnp.where(_onehot_cell(bpos[e]), ENTITY_CODE[e], codes)
+        codes = jnp.where(jnp.asarray(_FLAT) == flat[e], ENTITY_CODE[e], codes)
     return codes
 
 

@@ -68,7 +68,10 @@ def _sift_up(heap: Array, path: Array, node: Array) -> Array:
     (the hole's ancestors, nearest first), parents move down while ``node`` precedes them."""
     vals = heap[jnp.minimum(path, CAPACITY - 1)]
     moves = (path[1:] < CAPACITY) & _precedes(node, vals[1:])
-    lift = jnp.sum(jnp.cumprod(moves.astype(jnp.int32)))  # levels the node rises
+    lift, rising = jnp.int32(0), jnp.bool_(True)  # levels the node rises (leading moves)
+    for k in range(_DEPTH):
+        rising = rising & moves[k]
+        lift = lift + rising
     levels = jnp.arange(_DEPTH + 1)
     shifted = jnp.concatenate([vals[1:], vals[-1:]])
     new = jnp.where(levels < lift, shifted, jnp.where(levels == lift, node, vals))

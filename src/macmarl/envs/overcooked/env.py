@@ -46,6 +46,7 @@ macro env's choice of moves), for rendering and for deriving primitive plans fro
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import jax
@@ -54,6 +55,7 @@ import numpy as np
 from flax import struct
 
 from macmarl.envs.core import EnvState, MacroEnv, StepResult, Policy
+from macmarl.envs.overcooked.navigation import materialize
 from macmarl.envs.overcooked.planner import load_table, plan
 from macmarl.envs.policies import ScheduledPolicy
 from macmarl.envs.registry import register
@@ -303,17 +305,19 @@ def _interaction_case(kit: Kitchen, i: Array, cell: Array) -> tuple[Array, Array
     return case.astype(jnp.int32), item.astype(jnp.int32)
 
 
+_START_ITEM = np.full((SIZE, SIZE), -1, np.int32)  # item starting at each cell, -1 for none
+_START_ITEM[ITEM_START[:, 0], ITEM_START[:, 1]] = np.arange(NUM_ITEMS)
+
+
 def _reset_items(kit: Kitchen, reset: Array) -> Kitchen:
     """Send the items flagged in ``reset [5]`` back to their start cells, unchopped and out of
     any plate; G at those cells is overwritten with their codes (spec §5.3)."""
     start = jnp.asarray(ITEM_START)
-    grid = kit.grid
-    for item in range(NUM_ITEMS):
-        r, c = ITEM_START[item]
-        grid = grid.at[r, c].set(jnp.where(reset[item], ITEM_CODE[item], grid[r, c]))
+    reset = materialize(reset)
+    at_start = functools.reduce(jnp.logical_or, [(_START_ITEM == e) & reset[e] for e in range(NUM_ITEMS)])
     food_reset = reset[:NUM_FOODS]
     return kit.replace(
-        grid=grid,
+        grid=jnp.where(at_start, jnp.asarray(ITEM_CODE)[_START_ITEM], kit.grid),
         item_pos=jnp.where(reset[:, None], start, kit.item_pos),
         chop=jnp.where(food_reset, 0, kit.chop),
         in_plate=jnp.where(food_reset, -1, kit.in_plate),
@@ -352,7 +356,7 @@ def _interact(kit: Kitchen, i: Array, cell: Array) -> tuple[Kitchen, Array, Arra
     hand_item = jnp.clip(hand, 0, NUM_ITEMS - 1)
     item_pos = _put(kit.item_pos, hand_item, jnp.where(placed, cell, _get(kit.item_pos, hand_item)))
     kit = kit.replace(
-        grid=_set(kit.grid, cell, cell_code),
+        grid=_set(kit.grid, cell, materialize(cell_code)),
         held=held,
         knife=_put(kit.knife, k, knife),
         in_plate=in_plate,
@@ -391,7 +395,7 @@ def transition(kit: Kitchen, actions: Array) -> tuple[Kitchen, Array, Array]:
     reward, served = jnp.float32(-0.1), jnp.bool_(False)
     for i in range(NUM_AGENTS):  # unrolled: static agent indices, one fused computation
         new, dr, srv = _interact(kit, i, targets[i])
-        kit = jax.tree.map(lambda a, b: jnp.where(interacts[i], a, b), new, kit)
+        kit = materialize(jax.tree.map(lambda a, b: jnp.where(interacts[i], a, b), new, kit))
         reward, served = reward + jnp.where(interacts[i], dr, 0.0), served | (interacts[i] & srv)
 
     # The walking changes the grid only by moving agent codes, which always lie exactly on the
@@ -418,9 +422,9 @@ def transition(kit: Kitchen, actions: Array) -> tuple[Kitchen, Array, Array]:
     carry = (kit.agent_pos, ~moving | interacts)
     for n in range(3 * NUM_AGENTS):
         carry = slot(n, carry)
-    pos, _ = carry
+    pos = materialize(carry[0])
     grid = jnp.where(jnp.any(_onehot_cell(pos), axis=0), AGENT, ground)
-    return sync_positions(kit.replace(grid=grid, agent_pos=pos)), reward, served
+    return materialize(sync_positions(kit.replace(grid=grid, agent_pos=pos))), reward, served
 
 
 # ------------------------------------------------------------------------------ beliefs (§6)
@@ -445,7 +449,7 @@ def update_beliefs(
 def belief_map(layout: Array, bpos: Array) -> Array:
     """Agent's belief map M_i: entity codes written over the static layout in entity order
     (a later entity hides an earlier one on the same cell)."""
-    flat = _flat(bpos)
+    flat = materialize(_flat(bpos))
     codes = layout
     for e in range(NUM_ENTITIES):  # unrolled writes: elementwise, fused under vmap
         codes = jnp.where(jnp.asarray(_FLAT) == flat[e], ENTITY_CODE[e], codes)
@@ -549,7 +553,7 @@ class Overcooked(MacroEnv[OvercookedState]):
             last_action=prim,
         )  # fmt: skip
         ends = jax.vmap(self._ends_after_step, in_axes=(None, 0, 0, 0, 0))
-        done = done | ends(kit, macro, kit.agent_pos, kit.held, bpos)
+        done = materialize(done | ends(kit, macro, kit.agent_pos, kit.held, bpos))
         obs = jnp.where(done[:, None], macro_observations(kit), state.obs)
         state = state.replace(obs=obs)
         return state, StepResult(obs, reward, served, done, macro)
@@ -591,7 +595,7 @@ class Overcooked(MacroEnv[OvercookedState]):
         chop counter ``k``, beliefs ``bpos``, believed teammate cells ``mates``): its primitive
         action, whether its macro ends now, and its new chop counter; uses the state at the end
         of the previous step."""
-        bmap = belief_map(jnp.asarray(self._layout), bpos)
+        bmap = materialize(belief_map(jnp.asarray(self._layout), bpos))
         dirs = jnp.asarray(DIRS)
 
         is_food = (m >= M_GET_TOMATO) & (m <= M_GET_ONION)

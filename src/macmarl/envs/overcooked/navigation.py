@@ -17,6 +17,8 @@ as preceding) is then exactly ``key(a) <= key(b)``.
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -36,6 +38,20 @@ _EXPANSION = ((0, 0, 1), (2, 0, -1), (1, 1, 0), (3, -1, 0))
 _KEY_SHIFT, _G_SHIFT, _CELL_SHIFT = 14, 8, 2
 _ACTIONS = np.array([a for a, _, _ in _EXPANSION], np.int32)
 _STEPS = np.array([dr * SIZE + dc for _, dr, dc in _EXPANSION], np.int32)
+
+
+def materialize(x: Any) -> Any:
+    """``x`` (a pytree) computed once. XLA on CPU fuses a long chain of small computations into
+    every element of each large consumer (the 49 cells of a grid, the 96 floats of the
+    observations) and so repeats it; it never fuses a reduction into its consumers, so a
+    reduction with the identity element (exact) stores the values instead."""
+
+    def one(v: Array) -> Array:
+        low = jnp.finfo(v.dtype).min if jnp.issubdtype(v.dtype, jnp.floating) else (
+            False if v.dtype == bool else jnp.iinfo(v.dtype).min)
+        return jnp.max(jnp.stack([v, jnp.full_like(v, low)]), axis=0)
+
+    return jax.tree.map(one, x)
 
 
 def _pack(key: Array, g: Array, cell: Array, first: Array) -> Array:

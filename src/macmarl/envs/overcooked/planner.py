@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.custom_batching import custom_vmap
 
-from macmarl.envs.overcooked.navigation import AGENT, CELLS, FLOOR, SIZE, STAY, navigate, search
+from macmarl.envs.overcooked.navigation import AGENT, CELLS, FLOOR, SIZE, STAY, materialize, navigate, search
 
 Array = jax.Array
 
@@ -107,7 +107,7 @@ def _lookup(
     in_grid &= jnp.all((mates >= 0) & (mates < SIZE))
     s, t, m = jnp.clip(s, 0, CELLS - 1), jnp.clip(t, 0, CELLS - 1), jnp.clip(m, 0, CELLS - 1)
     on_table = in_grid & floor[s] & jnp.all(floor[m])
-    entry = table[index[s], t, index[m[0]], index[m[1]]]
+    entry, s, m = materialize((table[index[s], t, index[m[0]], index[m[1]]], s, m))
     move = (entry & 7).astype(jnp.int32)
     pushed = ((entry >> MOVE_BITS) >> jnp.where(floor, index, 0).astype(jnp.uint32)) & 1
     pushed = floor & (pushed == 1)

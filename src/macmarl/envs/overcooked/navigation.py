@@ -47,8 +47,12 @@ def materialize(x: Any) -> Any:
     reduction with the identity element (exact) stores the values instead."""
 
     def one(v: Array) -> Array:
-        low = jnp.finfo(v.dtype).min if jnp.issubdtype(v.dtype, jnp.floating) else (
-            False if v.dtype == bool else jnp.iinfo(v.dtype).min)
+        if v.dtype == bool:
+            low = False
+        elif jnp.issubdtype(v.dtype, jnp.floating):
+            low = -jnp.inf
+        else:
+            low = jnp.iinfo(v.dtype).min
         return jnp.max(jnp.stack([v, jnp.full_like(v, low)]), axis=0)
 
     return jax.tree.map(one, x)
@@ -167,7 +171,7 @@ def search(
             fresh = ~found & ~visited[nb]
             push = fresh & passable[nb]
             node = _pack(2 * (g + 1 + h[nb]) + flag[nb], g + 1, nb, move)
-            # A skipped push scatters only to the dropped slot, so no whole-heap select.
+            # A skipped push writes to the out-of-range slot, that is nowhere.
             heap = _sift_up(heap, jnp.where(push, _ancestors(size), CAPACITY), node)
             size = size + push
             visited = visited | ((cells == nb) & push)

@@ -607,8 +607,6 @@ class Overcooked(MacroEnv[OvercookedState]):
         is_move = m >= self.move_base
 
         target, counter_found = self._target(m, bpos, bmap)
-        wants_path = is_nav | (is_counter & counter_found)
-        path = plan(jnp.asarray(self._table), jnp.asarray(self._layout), bmap, pos, target, mates, wants_path)
         adjacent = _dist(pos, target) == 1
         t_view = _in_view(target, pos)
         item = jnp.clip(m - M_GET_TOMATO, 0, NUM_ITEMS - 1)
@@ -628,14 +626,19 @@ class Overcooked(MacroEnv[OvercookedState]):
             | ((is_food | is_plate) & stale)
         )
         plate_drop = is_plate & adjacent & _is_chopped_food(kit, hand)
-        nav_done = (path == STAY) | adjacent
-        nav_action = jnp.where(adjacent & adj_stay, STAY, path)
         rules = [
             is_deliver & _same(pos, jnp.array([1, 1])) & teammate_at_21,
             is_food & t_view & jnp.any(_same(kit.item_pos[NUM_FOODS:], target)),
             _same(target, jnp.array([1, 0])) & _same(pos, jnp.array([3, 1])) & teammate_at_21,
             (_cell(bmap, target) == AGENT) & t_view,
         ]
+        # The planned move is only needed where neither a rule nor a stay next to the target
+        # decides (so the planner's exact search, when the table does not apply, runs less).
+        path_unused = functools.reduce(jnp.logical_or, rules) | (adjacent & adj_stay)
+        wants_path = (is_nav & ~path_unused) | (is_counter & counter_found)
+        path = plan(jnp.asarray(self._table), jnp.asarray(self._layout), bmap, pos, target, mates, wants_path)
+        nav_done = (path == STAY) | adjacent
+        nav_action = jnp.where(adjacent & adj_stay, STAY, path)
         nav_a = jnp.select(rules, [0, STAY, 0, STAY], nav_action)
         nav_end = jnp.select(rules, [False, True, False, True], nav_done & ~plate_drop)
 

@@ -33,7 +33,7 @@ Array = jax.Array
 
 TABLE_FILE = "navigation_tables.npz"
 MOVE_BITS = 3  # an entry is move | floor-mask << MOVE_BITS (uint32)
-LANES = 64  # lanes searched together when the table does not apply
+LANES = 32  # lanes searched together when the table does not apply
 
 
 def static_layout(map_name: str) -> np.ndarray:

@@ -46,6 +46,7 @@ macro env's choice of moves), for rendering and for deriving primitive plans fro
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import jax
@@ -54,6 +55,7 @@ import numpy as np
 from flax import struct
 
 from macmarl.envs.core import EnvState, MacroEnv, StepResult, Policy
+from macmarl.envs.overcooked.navigation import materialize
 from macmarl.envs.overcooked.planner import load_table, plan
 from macmarl.envs.policies import ScheduledPolicy
 from macmarl.envs.registry import register
@@ -152,18 +154,25 @@ class OvercookedState:
 
 
 # ----------------------------------------------------------------------------- small helpers
-# Reads and writes at traced cells or indices go through one-hot masks rather than gathers and
-# scatters: on these tiny arrays that fuses under vmap and is much faster (results identical for
-# cells inside the grid, the only ones the env uses).
+# Cells are read with a gather at their flat index (fused under vmap, one element per read) and
+# written through a one-hot mask over the 49 cells (elementwise: scatters do not fuse on CPU).
+# Both are exact for cells inside the grid, the only ones the env uses.
+_FLAT = np.arange(SIZE * SIZE, dtype=np.int32).reshape(SIZE, SIZE)
+
+
+def _flat(cell: Array) -> Array:
+    """Flat index ``row * 7 + col`` of ``cell [..., 2]``."""
+    return cell[..., 0] * SIZE + cell[..., 1]
+
+
 def _onehot_cell(cell: Array) -> Array:
     """``[..., 7, 7]`` mask of ``cell [..., 2]``."""
-    rows = jnp.arange(SIZE)[:, None] == cell[..., 0, None, None]
-    cols = jnp.arange(SIZE)[None, :] == cell[..., 1, None, None]
-    return rows & cols
+    return jnp.asarray(_FLAT) == _flat(cell)[..., None, None]
 
 
 def _cell(grid: Array, cell: Array) -> Array:
-    return jnp.sum(jnp.where(_onehot_cell(cell), grid, 0), axis=(-2, -1)).astype(grid.dtype)
+    """Code of ``grid [7, 7]`` at ``cell [..., 2]``."""
+    return grid.reshape(-1)[_flat(cell)]
 
 
 def _set(grid: Array, cell: Array, value: Array) -> Array:
@@ -296,17 +305,19 @@ def _interaction_case(kit: Kitchen, i: Array, cell: Array) -> tuple[Array, Array
     return case.astype(jnp.int32), item.astype(jnp.int32)
 
 
+_START_ITEM = np.full((SIZE, SIZE), -1, np.int32)  # item starting at each cell, -1 for none
+_START_ITEM[ITEM_START[:, 0], ITEM_START[:, 1]] = np.arange(NUM_ITEMS)
+
+
 def _reset_items(kit: Kitchen, reset: Array) -> Kitchen:
     """Send the items flagged in ``reset [5]`` back to their start cells, unchopped and out of
     any plate; G at those cells is overwritten with their codes (spec §5.3)."""
     start = jnp.asarray(ITEM_START)
-    grid = kit.grid
-    for item in range(NUM_ITEMS):
-        r, c = ITEM_START[item]
-        grid = grid.at[r, c].set(jnp.where(reset[item], ITEM_CODE[item], grid[r, c]))
+    reset = materialize(reset)
+    at_start = functools.reduce(jnp.logical_or, [(_START_ITEM == e) & reset[e] for e in range(NUM_ITEMS)])
     food_reset = reset[:NUM_FOODS]
     return kit.replace(
-        grid=grid,
+        grid=jnp.where(at_start, jnp.asarray(ITEM_CODE)[_START_ITEM], kit.grid),
         item_pos=jnp.where(reset[:, None], start, kit.item_pos),
         chop=jnp.where(food_reset, 0, kit.chop),
         in_plate=jnp.where(food_reset, -1, kit.in_plate),
@@ -345,7 +356,7 @@ def _interact(kit: Kitchen, i: Array, cell: Array) -> tuple[Kitchen, Array, Arra
     hand_item = jnp.clip(hand, 0, NUM_ITEMS - 1)
     item_pos = _put(kit.item_pos, hand_item, jnp.where(placed, cell, _get(kit.item_pos, hand_item)))
     kit = kit.replace(
-        grid=_set(kit.grid, cell, cell_code),
+        grid=_set(kit.grid, cell, materialize(cell_code)),
         held=held,
         knife=_put(kit.knife, k, knife),
         in_plate=in_plate,
@@ -384,31 +395,36 @@ def transition(kit: Kitchen, actions: Array) -> tuple[Kitchen, Array, Array]:
     reward, served = jnp.float32(-0.1), jnp.bool_(False)
     for i in range(NUM_AGENTS):  # unrolled: static agent indices, one fused computation
         new, dr, srv = _interact(kit, i, targets[i])
-        kit = jax.tree.map(lambda a, b: jnp.where(interacts[i], a, b), new, kit)
+        kit = materialize(jax.tree.map(lambda a, b: jnp.where(interacts[i], a, b), new, kit))
         reward, served = reward + jnp.where(interacts[i], dr, 0.0), served | (interacts[i] & srv)
 
+    # The walking changes the grid only by moving agent codes, which always lie exactly on the
+    # agents' cells: it is resolved on the positions and the grid without agents, then the
+    # agents are written back.
+    ground = jnp.where(kit.grid == AGENT, FLOOR, kit.grid)
+
     def slot(n: int, carry: tuple) -> tuple:
-        grid, pos, moved = carry
+        pos, moved = carry
         i = n % NUM_AGENTS
         active = ~moved[i]
         here, target = pos[i], pos[i] + dirs[actions[i]]
-        walk = active & (_cell(grid, target) == FLOOR)
         others = _same(pos, target) & (jnp.arange(NUM_AGENTS) != i)
+        walk = active & (_cell(ground, target) == FLOOR) & ~jnp.any(others)
         j = jnp.argmax(others)
         waits = active & jnp.any(others) & ~_get(moved, j)
         swap = waits & _get(moving, j) & _same(_get(pos, j) + dirs[_get(actions, j)], here)
-        grid = jnp.where(walk, _set(_set(grid, here, FLOOR), target, AGENT), grid)
         pos = jnp.where(walk | swap, pos.at[i].set(target), pos)
         pos = jnp.where(swap, _put(pos, j, here), pos)
         moved = jnp.where(active, moved.at[i].set(~waits | swap), moved)
         moved = jnp.where(swap, _put(moved, j, True), moved)
-        return grid, pos, moved
+        return pos, moved
 
-    carry = (kit.grid, kit.agent_pos, ~moving | interacts)
+    carry = (kit.agent_pos, ~moving | interacts)
     for n in range(3 * NUM_AGENTS):
         carry = slot(n, carry)
-    grid, pos, _ = carry
-    return sync_positions(kit.replace(grid=grid, agent_pos=pos)), reward, served
+    pos = materialize(carry[0])
+    grid = jnp.where(jnp.any(_onehot_cell(pos), axis=0), AGENT, ground)
+    return materialize(sync_positions(kit.replace(grid=grid, agent_pos=pos))), reward, served
 
 
 # ------------------------------------------------------------------------------ beliefs (§6)
@@ -433,9 +449,10 @@ def update_beliefs(
 def belief_map(layout: Array, bpos: Array) -> Array:
     """Agent's belief map M_i: entity codes written over the static layout in entity order
     (a later entity hides an earlier one on the same cell)."""
+    flat = materialize(_flat(bpos))
     codes = layout
     for e in range(NUM_ENTITIES):  # unrolled writes: elementwise, fused under vmap
-        codes = jnp.where(_onehot_cell(bpos[e]), ENTITY_CODE[e], codes)
+        codes = jnp.where(jnp.asarray(_FLAT) == flat[e], ENTITY_CODE[e], codes)
     return codes
 
 
@@ -536,7 +553,7 @@ class Overcooked(MacroEnv[OvercookedState]):
             last_action=prim,
         )  # fmt: skip
         ends = jax.vmap(self._ends_after_step, in_axes=(None, 0, 0, 0, 0))
-        done = done | ends(kit, macro, kit.agent_pos, kit.held, bpos)
+        done = materialize(done | ends(kit, macro, kit.agent_pos, kit.held, bpos))
         obs = jnp.where(done[:, None], macro_observations(kit), state.obs)
         state = state.replace(obs=obs)
         return state, StepResult(obs, reward, served, done, macro)
@@ -578,7 +595,7 @@ class Overcooked(MacroEnv[OvercookedState]):
         chop counter ``k``, beliefs ``bpos``, believed teammate cells ``mates``): its primitive
         action, whether its macro ends now, and its new chop counter; uses the state at the end
         of the previous step."""
-        bmap = belief_map(jnp.asarray(self._layout), bpos)
+        bmap = materialize(belief_map(jnp.asarray(self._layout), bpos))
         dirs = jnp.asarray(DIRS)
 
         is_food = (m >= M_GET_TOMATO) & (m <= M_GET_ONION)
@@ -590,8 +607,6 @@ class Overcooked(MacroEnv[OvercookedState]):
         is_move = m >= self.move_base
 
         target, counter_found = self._target(m, bpos, bmap)
-        wants_path = is_nav | (is_counter & counter_found)
-        path = plan(jnp.asarray(self._table), jnp.asarray(self._layout), bmap, pos, target, mates, wants_path)
         adjacent = _dist(pos, target) == 1
         t_view = _in_view(target, pos)
         item = jnp.clip(m - M_GET_TOMATO, 0, NUM_ITEMS - 1)
@@ -611,14 +626,19 @@ class Overcooked(MacroEnv[OvercookedState]):
             | ((is_food | is_plate) & stale)
         )
         plate_drop = is_plate & adjacent & _is_chopped_food(kit, hand)
-        nav_done = (path == STAY) | adjacent
-        nav_action = jnp.where(adjacent & adj_stay, STAY, path)
         rules = [
             is_deliver & _same(pos, jnp.array([1, 1])) & teammate_at_21,
             is_food & t_view & jnp.any(_same(kit.item_pos[NUM_FOODS:], target)),
             _same(target, jnp.array([1, 0])) & _same(pos, jnp.array([3, 1])) & teammate_at_21,
             (_cell(bmap, target) == AGENT) & t_view,
         ]
+        # The planned move is only needed where neither a rule nor a stay next to the target
+        # decides (so the planner's exact search, when the table does not apply, runs less).
+        path_unused = functools.reduce(jnp.logical_or, rules) | (adjacent & adj_stay)
+        wants_path = (is_nav & ~path_unused) | (is_counter & counter_found)
+        path = plan(jnp.asarray(self._table), jnp.asarray(self._layout), bmap, pos, target, mates, wants_path)
+        nav_done = (path == STAY) | adjacent
+        nav_action = jnp.where(adjacent & adj_stay, STAY, path)
         nav_a = jnp.select(rules, [0, STAY, 0, STAY], nav_action)
         nav_end = jnp.select(rules, [False, True, False, True], nav_done & ~plate_drop)
 

@@ -17,6 +17,8 @@ as preceding) is then exactly ``key(a) <= key(b)``.
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -38,6 +40,24 @@ _ACTIONS = np.array([a for a, _, _ in _EXPANSION], np.int32)
 _STEPS = np.array([dr * SIZE + dc for _, dr, dc in _EXPANSION], np.int32)
 
 
+def materialize(x: Any) -> Any:
+    """``x`` (a pytree) computed once. XLA on CPU fuses a long chain of small computations into
+    every element of each large consumer (the 49 cells of a grid, the 96 floats of the
+    observations) and so repeats it; it never fuses a reduction into its consumers, so a
+    reduction with the identity element (exact) stores the values instead."""
+
+    def one(v: Array) -> Array:
+        if v.dtype == bool:
+            low = False
+        elif jnp.issubdtype(v.dtype, jnp.floating):
+            low = -jnp.inf
+        else:
+            low = jnp.iinfo(v.dtype).min
+        return jnp.max(jnp.stack([v, jnp.full_like(v, low)]), axis=0)
+
+    return jax.tree.map(one, x)
+
+
 def _pack(key: Array, g: Array, cell: Array, first: Array) -> Array:
     return (key << _KEY_SHIFT) | (g << _G_SHIFT) | (cell << _CELL_SHIFT) | first
 
@@ -54,16 +74,28 @@ def _ancestors(pos: Array) -> Array:
     return jnp.where(anc >= 0, anc, CAPACITY)
 
 
+def _write(heap: Array, path: Array, vals: Array) -> Array:
+    """``heap`` with the slots ``path`` (distinct, or :data:`CAPACITY` for none) set to ``vals``;
+    masked writes rather than a scatter, so that XLA on CPU fuses them with the search step."""
+    slots = jnp.arange(CAPACITY, dtype=jnp.int32)
+    for k in range(path.shape[0]):
+        heap = jnp.where(slots == path[k], vals[k], heap)
+    return heap
+
+
 def _sift_up(heap: Array, path: Array, node: Array) -> Array:
     """Put ``node`` into the hole at ``path[0]`` and sift it towards the root: along ``path``
     (the hole's ancestors, nearest first), parents move down while ``node`` precedes them."""
     vals = heap[jnp.minimum(path, CAPACITY - 1)]
     moves = (path[1:] < CAPACITY) & _precedes(node, vals[1:])
-    lift = jnp.sum(jnp.cumprod(moves.astype(jnp.int32)))  # levels the node rises
+    lift, rising = jnp.int32(0), jnp.bool_(True)  # levels the node rises (leading moves)
+    for k in range(_DEPTH):
+        rising = rising & moves[k]
+        lift = lift + rising
     levels = jnp.arange(_DEPTH + 1)
     shifted = jnp.concatenate([vals[1:], vals[-1:]])
     new = jnp.where(levels < lift, shifted, jnp.where(levels == lift, node, vals))
-    return heap.at[path].set(new, mode="drop")
+    return _write(heap, path, new)
 
 
 def _pop(heap: Array, size: Array) -> tuple[Array, Array, Array]:
@@ -84,7 +116,7 @@ def _pop(heap: Array, size: Array) -> tuple[Array, Array, Array]:
     path = _ancestors(pos)
     vals = heap[jnp.minimum(path, CAPACITY - 1)]
     below = jnp.concatenate([vals[:1], vals[:-1]])  # each slot takes its child on the path
-    heap = heap.at[path].set(below, mode="drop")
+    heap = _write(heap, path, below)
     return _sift_up(heap, path, last), size, result
 
 
@@ -118,7 +150,8 @@ def search(
 
     heap = jnp.zeros((CAPACITY,), jnp.int32).at[0].set(_pack(2 * h[scell], 0, scell, 0))
     size = jnp.where(active, 1, 0).astype(jnp.int32)
-    visited = jnp.zeros((CELLS,), bool).at[scell].set(True)
+    cells = jnp.arange(CELLS, dtype=jnp.int32)
+    visited = cells == scell
 
     def cond(carry: tuple) -> Array:
         _, size, _, found, _ = carry
@@ -138,10 +171,10 @@ def search(
             fresh = ~found & ~visited[nb]
             push = fresh & passable[nb]
             node = _pack(2 * (g + 1 + h[nb]) + flag[nb], g + 1, nb, move)
-            # A skipped push scatters only to the dropped slot, so no whole-heap select.
+            # A skipped push writes to the out-of-range slot, that is nowhere.
             heap = _sift_up(heap, jnp.where(push, _ancestors(size), CAPACITY), node)
             size = size + push
-            visited = visited.at[nb].set(visited[nb] | push)
+            visited = visited | ((cells == nb) & push)
             hit = fresh & (nb == tcell)
             return heap, size, visited, found | hit, jnp.where(hit, move, result)
 

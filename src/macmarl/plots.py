@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
@@ -73,9 +74,12 @@ def figure_grid(rows: Sequence[Sequence[PanelCurves]], path: str | Path, title: 
     panel, and one legend below the grid."""
     plt = _pyplot()
     ncols = max(len(r) for r in rows)
-    fig, axes = plt.subplots(len(rows), ncols, figsize=(3.6 * ncols, 3.0 * len(rows) + 0.8), dpi=110,
-                             squeeze=False)
     labels = list(dict.fromkeys(label for r in rows for p in r for label in p.series))
+    # the legend and the title are kept within the grid's width (a one-panel figure is narrow)
+    legend_cols = max(1, min(len(labels) + 1, 6, 2 * ncols))
+    legend_h = 0.1 + 0.25 * -(-(len(labels) + 1) // legend_cols)  # inches, a row per line of entries
+    width, height = 3.6 * ncols, 3.0 * len(rows) + 0.5 + legend_h
+    fig, axes = plt.subplots(len(rows), ncols, figsize=(width, height), dpi=110, squeeze=False)
     colours = {label: f"C{i % 10}" for i, label in enumerate(labels)}
     handles: dict[str, object] = {}
     for r, row in enumerate(rows):
@@ -92,10 +96,10 @@ def figure_grid(rows: Sequence[Sequence[PanelCurves]], path: str | Path, title: 
             ax.xaxis.label.set_fontsize(8)
             ax.yaxis.label.set_fontsize(8)
     if title:
-        fig.suptitle(title)
-    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=min(len(handles), 6), fontsize=9,
-               frameon=False)
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
+        fig.suptitle(textwrap.fill(title, width=int(11 * width), break_on_hyphens=False))
+    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=min(len(handles), legend_cols),
+               fontsize=9, frameon=False)
+    fig.tight_layout(rect=(0, legend_h / height, 1, 1))
     return _save(fig, path)
 
 

@@ -159,7 +159,7 @@ def _final_row(cell: Cell, rows: list[dict]) -> dict:
 def _first_reached(r: dict) -> str:
     """Median episodes at which the seeds that ever reached the bar first did, and how many."""
     firsts = [e for e in r["first_reached"].values() if e is not None]
-    return f"{np.median(firsts):g} ({len(firsts)} seeds)" if firsts else "never"
+    return f"{np.median(firsts):g} ({len(firsts)} seed{'s' * (len(firsts) > 1)})" if firsts else "never"
 
 
 def _markdown(fig: Figure, rows: list[dict]) -> str:

@@ -6,10 +6,14 @@ iterations on a tiny budget, then evaluates. Pinned per case: the final evaluati
 mean of every training metric of the last chunk, and the final online parameters of every net
 (a SHA-256 of their float32 bytes plus their sum and sum of squares).
 
-Exactness: a case is ``exact`` (parameters bit for bit, metrics to the last float32 digit) until a
-change legitimately reorders floating-point reductions in that case; such a case is switched to
-``rtol`` with the reason next to it, and then the parameter sums and metrics must agree to that
-relative tolerance (the digest is not checked). Nothing else may change a pinned value.
+Tolerance: XLA compiles for the host CPU's vector units, so the same code rounds float32 sums
+differently on different CPUs (between two of this project's machines: returns and episode
+lengths identical, metrics and parameter sums within 4e-7 relative, digests different). Every
+case is therefore compared to ``RTOL`` (25x that), far below what a change of learning moves:
+a learning rate 0.1 % higher moves bp4-mac-cen-q's loss by 1.8e-3 and its parameter sum by 1.9e-2
+relative. The episode count is exact everywhere. A case whose reductions a speed change legitimately reordered gets a looser
+tolerance in ``TOLERANT``, with the reason next to it. The digest is kept in the table: on the
+machine that pinned it, equal digests mean bit for bit. Nothing else may change a pinned value.
 
 Regenerate (only after a change that is *meant* to change learning): ``python tests/test_regression.py``.
 """
@@ -47,6 +51,9 @@ CASES: dict[str, tuple[str, str, dict, int, int]] = {
                                                            eval_episodes=4), 4, 2),
     "wha-mac-iaicc": ("warehouse-a", "mac-iaicc", dict(horizon=80, c_target_update_freq=8, eval_episodes=2), 4, 2),
 }
+
+# Relative (and absolute) tolerance of every comparison: float32 rounding across CPUs (module docstring).
+RTOL = 1e-5
 
 # Cases whose float reductions were reordered by a speed change: name -> (rtol, why).
 TOLERANT: dict[str, tuple[float, str]] = {}
@@ -100,17 +107,12 @@ def test_fixed_seed_run_matches_pinned(name: str) -> None:
     got, want = run_case(name), PINNED[name]
     assert got["env_steps"] == want["env_steps"], "a different number of env steps: the episodes changed"
     assert got["metrics"].keys() == want["metrics"].keys()
-    if name in TOLERANT:
-        rtol = TOLERANT[name][0]
-        np.testing.assert_allclose(got["returns"], want["returns"], rtol=rtol, atol=rtol)
-        for k, v in want["metrics"].items():
-            np.testing.assert_allclose(got["metrics"][k], v, rtol=rtol, atol=rtol, err_msg=k)
-        np.testing.assert_allclose([got["param_sum"], got["param_sq"]], [want["param_sum"], want["param_sq"]],
-                                   rtol=rtol)
-        return
-    assert got["returns"] == want["returns"]
-    assert got["metrics"] == want["metrics"]
-    assert got["digest"] == want["digest"], "final parameters differ bit for bit from the pinned run"
+    rtol = TOLERANT.get(name, (RTOL, ""))[0]
+    np.testing.assert_allclose(got["returns"], want["returns"], rtol=rtol, atol=rtol)
+    for k, v in want["metrics"].items():
+        np.testing.assert_allclose(got["metrics"][k], v, rtol=rtol, atol=rtol, err_msg=k)
+    np.testing.assert_allclose([got["param_sum"], got["param_sq"]], [want["param_sum"], want["param_sq"]],
+                               rtol=rtol, err_msg="final parameters differ from the pinned run")
 
 
 if __name__ == "__main__":  # print the PINNED table for today's code

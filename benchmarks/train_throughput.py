@@ -54,8 +54,7 @@ def pure_update_s(algo, cfg, state, keys) -> float:
         h = jax.vmap(lambda e: hysteresis(cfg, e))(state.episodes)
         return timed(jax.jit(jax.vmap(algo.learn)), state.dec, state.cen, *batches, h, reps=30)[1]
     eps = jnp.full(len(keys), 0.5)
-    make_act = (algo.ac if isinstance(cfg, PPOConfig) else algo).make_act  # PPO acts through its actor-critic base
-    batch = jax.jit(jax.vmap(lambda s, k: collect(algo.env, make_act(s.actor.params, 0.5), algo.carry0, k,
+    batch = jax.jit(jax.vmap(lambda s, k: collect(algo.env, algo.make_act(s.actor.params, 0.5), algo.carry0, k,
                                                   cfg.train_freq)))(state, keys)
     if isinstance(cfg, PPOConfig):  # the whole PPO update: epochs x minibatches steps of every net
         learn = jax.vmap(lambda s, b, e, k: algo.learn(s, b, e, jnp.float32(cfg.entropy_coef), k))

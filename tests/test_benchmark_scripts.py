@@ -1,0 +1,35 @@
+"""The benchmark scripts run (their numbers are never asserted: the machines are shared)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from macmarl.algos import actor_critic, ppo
+from macmarl.envs import make
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_script(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("family,cfg", [
+    (actor_critic, actor_critic.ActorCriticConfig(algo="mac-iaicc", train_freq=2, n_envs=2)),
+    (ppo, ppo.PPOConfig(algo="mac-mappo", train_freq=2, n_envs=2, epochs=1)),
+])
+def test_train_throughput_times_the_pure_update_of_both_actor_critic_families(family, cfg):
+    bench = load_script("train_throughput")
+    algo = family.make_train(cfg, make("box-pushing-6x6", horizon=5))  # short: compile time dominates
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    seconds = bench.pure_update_s(algo, cfg, jax.vmap(algo.init)(keys), keys)
+    assert np.isfinite(seconds) and seconds > 0

@@ -12,8 +12,9 @@ lengths identical, metrics and parameter sums within 4e-7 relative, digests diff
 case is therefore compared to ``RTOL`` (25x that), far below what a change of learning moves:
 a learning rate 0.1 % higher moves bp4-mac-cen-q's loss by 1.8e-3 and its parameter sum by 1.9e-2
 relative. The episode count is exact everywhere. A case whose reductions a speed change
-legitimately reordered gets a looser tolerance in ``TOLERANT``, with the reason next to it. The digest is kept in the table: on the
-machine that pinned it, equal digests mean bit for bit. Nothing else may change a pinned value.
+legitimately reordered gets a looser tolerance in ``TOLERANT``, with the reason next to it. The
+digest is kept in the table: on the machine that pinned it, equal digests mean bit for bit.
+Nothing else may change a pinned value.
 
 Regenerate (only after a change that is *meant* to change learning): ``python tests/test_regression.py``.
 """

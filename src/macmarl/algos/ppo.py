@@ -223,8 +223,7 @@ def normalize(x: Array, mask: Array) -> Array:
 class PPO:
     """The compiled pieces of one PPO method for one env (driver contract plus test hooks).
 
-    ``ac`` is the actor-critic method whose nets, acting step and streams are used (``make_act``
-    is its acting policy, as on :class:`~macmarl.algos.actor_critic.ActorCritic`);
+    ``ac`` is the actor-critic method whose nets, acting step and streams are used;
     ``prepare(state, ep, eps)`` gives the batch's fixed quantities (old log-probs, old values,
     advantages, returns) that ``learn`` then optimizes for ``epochs`` passes.
     """
@@ -238,11 +237,15 @@ class PPO:
     greedy_act: Callable[[PPOState], Callable]
     carry0: Any
     iteration_episodes: int
-    make_act: Callable
     prepare: Callable
     learn: Callable
     behaviour_log_probs: Callable
     values: Callable
+
+    @property
+    def make_act(self) -> Callable:
+        """The acting policy, as on :class:`~macmarl.algos.actor_critic.ActorCritic`: the base's."""
+        return self.ac.make_act
 
 
 def make_train(cfg: PPOConfig, env: MacroEnv) -> PPO:
@@ -389,8 +392,8 @@ def make_train(cfg: PPOConfig, env: MacroEnv) -> PPO:
         return mean_return(env, greedy_act(s), base.carry0, key, cfg.eval_episodes, cfg.gamma)
 
     return PPO(cfg=cfg, env=env, ac=base, init=init, update=update, evaluate=evaluate, greedy_act=greedy_act,
-               carry0=base.carry0, iteration_episodes=cfg.train_freq, make_act=base.make_act, prepare=prepare,
-               learn=learn, behaviour_log_probs=behaviour_log_probs, values=values)
+               carry0=base.carry0, iteration_episodes=cfg.train_freq, prepare=prepare, learn=learn,
+               behaviour_log_probs=behaviour_log_probs, values=values)
 
 
 __all__ = ["METHODS", "PPO", "PPOConfig", "PPOState", "ValueNorm", "clipped_surrogate", "macro_gae", "make_train",

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import csv
+import os
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -115,6 +117,9 @@ def test_cli_reproduce(figure_file, tmp_path, capsys):
 # fig10 take hours, far more than a CI budget (docs/benchmarks.md). The timeout is what that
 # measurement projects, with a margin.
 # CI leaves it out (`-m "slow and not figure"`); run it with `python -m pytest -m figure`.
+# MACMARL_FIG10_OUT=DIR keeps the runs in DIR instead of a temporary folder, so a run killed part
+# way (a session ending) resumes there: complete jobs are skipped, partial ones go on from their
+# checkpoints, and the assertions below hold the same.
 FIG10_TIMEOUT_S = 5 * 3600
 
 
@@ -124,7 +129,7 @@ def test_reproduce_fig10_end_to_end(tmp_path):
     import subprocess
     import sys
 
-    out = tmp_path / "fig10"
+    out = Path(os.environ.get("MACMARL_FIG10_OUT", tmp_path / "fig10"))
     done = subprocess.run([sys.executable, "-m", "macmarl", "reproduce", "fig10", "--episodes-scale", "0.02",
                            "--seeds", "2", "--out", str(out)], capture_output=True, text=True,
                           timeout=FIG10_TIMEOUT_S)

@@ -165,3 +165,13 @@ def test_final_row_counts_seeds_at_the_bar_and_when_they_first_got_there():
     assert _final_row(cell, [])["reached"] is None  # a run not started yet
     cell.panel.line = None
     assert _final_row(cell, rows)["reached"] is None
+
+
+def test_optimal_and_best_known_lines_are_drawn_apart():
+    from macmarl import plots
+
+    fig, ax = plots._pyplot().subplots()
+    rows = [{"seed": 0, "episodes": 10, "eval_return": 1.0}]
+    optimal = plots._draw_panel(ax, {"M": rows}, "a", 2.0, "optimal", smooth=1)["optimal"]
+    best = plots._draw_panel(ax, {"M": rows}, "b", 3.0, "best known", smooth=1)["best known"]
+    assert optimal.get_linestyle() == "-." and best.get_linestyle() == ":"

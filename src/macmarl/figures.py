@@ -58,7 +58,7 @@ class Panel:
     env: str
     episodes: int
     title: str
-    line: float | None = None  # the optimal or best-known return, drawn as a dash-dot line
+    line: float | None = None  # the optimal (drawn dash-dot) or best-known (dotted) return
     line_kind: LineKind | None = None
 
 

@@ -60,7 +60,7 @@ def learning_curve(
 @dataclass(frozen=True)
 class PanelCurves:
     """One panel of a figure: its title, a curve per method (``{label: metrics rows}``) and the
-    reference return drawn dash-dot (``line``, named ``line_label``), if any."""
+    reference return (``line``, named ``line_label``: dash-dot for "optimal", dotted otherwise), if any."""
 
     title: str
     series: Mapping[str, Sequence[Mapping]]
@@ -105,7 +105,8 @@ def figure_grid(rows: Sequence[Sequence[PanelCurves]], path: str | Path, title: 
 
 def _draw_panel(ax, series: Mapping[str, Iterable[Mapping]], title: str, line: float | None, line_label: str,
                 smooth: int, colours: Mapping[str, str] | None = None) -> dict[str, object]:
-    """Mean ± s.e. curves of ``series`` and the dash-dot reference line on ``ax``; returns the
+    """Mean ± s.e. curves of ``series`` and the reference line on ``ax`` (dash-dot for an optimal
+    return, dotted for a best-known one, so a figure's legend tells them apart); returns the
     legend handles by label."""
     handles: dict[str, object] = {}
     for label, rs in series.items():
@@ -118,7 +119,8 @@ def _draw_panel(ax, series: Mapping[str, Iterable[Mapping]], title: str, line: f
         ax.fill_between(x, mean - se, mean + se, alpha=0.25, color=handle.get_color())
         handles[label] = handle
     if line is not None:
-        handles[line_label] = ax.axhline(line, color="k", linestyle="-.", linewidth=1, label=line_label)
+        style = "-." if line_label == "optimal" else ":"
+        handles[line_label] = ax.axhline(line, color="k", linestyle=style, linewidth=1, label=line_label)
     ax.set_xlabel("training episodes")
     ax.set_ylabel("evaluation return")
     ax.set_title(title)

@@ -4,7 +4,7 @@ Each run is a :class:`macmarl.jobs.Job` in ``OUT/<env>/<method slug>`` (all seed
 job), run here one after another or on Ray (:func:`macmarl.sweep.run`); complete runs are
 skipped and partial ones resumed, so the command can be repeated until it finishes. Then
 ``OUT/<figure>.png`` is drawn as the paper does (one panel per env, mean ± 1 s.e. over seeds,
-smoothed over 10 neighbouring evaluations, the optimal or best-known return dash-dot), and
+smoothed over 10 neighbouring evaluations, the optimal return dash-dot, a best-known one dotted), and
 ``OUT/<figure>-final-returns.md`` / ``.csv`` tabulate each method's final evaluation return.
 """
 

@@ -12,6 +12,7 @@ from typing import Any, Callable
 import jax
 import jax.numpy as jnp
 from flax import struct
+from jax.custom_batching import custom_vmap
 
 from macmarl.envs.core import MacroEnv, TimeStep
 
@@ -37,6 +38,49 @@ class Episode:
     @property
     def length(self) -> Array:
         return jnp.sum(self.valid, axis=-1)
+
+
+def masked_while(cond: Callable[[Any], Array], body: Callable[[Any, Array], Any], init: Any) -> Any:
+    """``lax.while_loop(cond, lambda c: body(c, True), init)`` that stays cheap under ``vmap``.
+
+    ``body(carry, active)`` must return ``carry`` unchanged where ``active`` is false (write big
+    buffers with out-of-range indices and ``mode="drop"``, select small leaves). Under ``vmap``
+    (at any depth) the loop runs while any element's ``cond`` holds and passes each element its
+    own ``active``; a plain vmapped ``while_loop`` would instead select every carry leaf, record
+    buffers included, at every step, which makes a step cost O(horizon). The results are the same.
+    """
+    flat, tree = jax.tree.flatten(init)
+    cond_j = jax.make_jaxpr(lambda *f: cond(jax.tree.unflatten(tree, f)))(*flat)
+    body_j = jax.make_jaxpr(lambda a, *f: jax.tree.leaves(body(jax.tree.unflatten(tree, f), a)))(True, *flat)
+    # the closed-over values (possibly batched tracers) become explicit operands of the loop
+    cond_fn = lambda k, c: jax.core.eval_jaxpr(cond_j.jaxpr, k, *c)[0]  # noqa: E731
+    body_fn = lambda k, c, a: jax.core.eval_jaxpr(body_j.jaxpr, k, a, *c)  # noqa: E731
+    out = _consts_while(cond_fn, body_fn, (list(cond_j.consts), list(body_j.consts)), flat)
+    return jax.tree.unflatten(tree, out)
+
+
+def _consts_while(cond: Callable, body: Callable, consts: tuple, carry: list) -> list:
+    """:func:`masked_while` on flat carries with explicit ``consts = (cond's, body's)``."""
+
+    @custom_vmap
+    def loop(consts: tuple, carry: list) -> list:
+        return jax.lax.while_loop(lambda c: cond(consts[0], c), lambda c: body(consts[1], c, True), carry)
+
+    @loop.def_vmap
+    def batched(axis_size: int, in_batched: list, consts: tuple, carry: list) -> tuple[list, list]:
+        wide = lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *jnp.shape(x)))  # noqa: E731
+        consts, carry = (jax.tree.map(wide, x, b) for x, b in zip((consts, carry), in_batched))
+        each = jax.vmap(cond)
+        out = _consts_while(lambda k, c: jnp.any(each(k[0], c)),
+                            lambda k, c, a: jax.vmap(body)(k[1], c, a & each(k[0], c)), (consts, consts), carry)
+        return out, [True] * len(out)
+
+    return loop(consts, carry)
+
+
+def _select(active: Array, new: Any, old: Any) -> Any:
+    """``new`` where ``active`` else ``old``, leaf by leaf (``active`` a scalar)."""
+    return jax.tree.map(lambda n, o: jnp.where(active, n, o), new, old)
 
 
 def empty_episode(env: MacroEnv, ts: TimeStep) -> Episode:
@@ -69,16 +113,18 @@ def run_episode(env: MacroEnv, act: ActFn, carry: Any, key: Array) -> tuple[Epis
         t, _, ts, _, _, _ = c
         return (t < env.horizon) & ~ts.done
 
-    def body(c: tuple) -> tuple:
+    def body(c: tuple, active: Array) -> tuple:
         t, state, ts, carry, ep, key = c
-        key, k_act, k_step = jax.random.split(key, 3)
-        carry, actions = act(carry, ts, k_act)
-        state, nts = env.step(k_step, state, actions)
-        ep = ep.replace(**{k: getattr(ep, k).at[t].set(v) for k, v in step_record(ts, nts).items()})
-        return t + 1, state, nts, carry, ep, key
+        key2, k_act, k_step = jax.random.split(key, 3)
+        carry2, actions = act(carry, ts, k_act)
+        state2, nts = env.step(k_step, state, actions)
+        at = jnp.where(active, t, env.horizon)  # an inactive element writes nothing
+        ep = ep.replace(**{k: getattr(ep, k).at[at].set(v, mode="drop") for k, v in step_record(ts, nts).items()})
+        t, state, ts, carry, key = _select(active, (t + 1, state2, nts, carry2, key2), (t, state, ts, carry, key))
+        return t, state, ts, carry, ep, key
 
     init = (jnp.zeros((), jnp.int32), state, ts, carry, ep, key)
-    _, _, _, carry, ep, _ = jax.lax.while_loop(cond, body, init)
+    _, _, _, carry, ep, _ = masked_while(cond, body, init)
     return ep, carry
 
 

@@ -48,7 +48,8 @@ from flax import struct
 
 from macmarl import trajectories
 from macmarl.algos.value_based import Learner, make_optimizer, take
-from macmarl.collect import Episode, collect, discounted_returns, empty_episode, mean_return, step_record
+from macmarl.collect import (Episode, collect, discounted_returns, empty_episode, masked_while, mean_return,
+                             step_record)
 from macmarl.config import require
 from macmarl.envs.core import MacroEnv, TimeStep
 from macmarl.joint import joint_index, joint_mask, joint_size, split_joint
@@ -282,29 +283,39 @@ def collect_first_finished(env: MacroEnv, act: Callable, carry0: Any, key: Array
     fresh_carries = jax.tree.map(lambda x: jnp.broadcast_to(x, (n_envs, *jnp.shape(x))), carry0)
     template = empty_episode(env, jax.tree.map(lambda x: x[0], ts))
     empty = lambda lead: jax.tree.map(lambda x: jnp.zeros((lead, *x.shape), x.dtype), template)  # noqa: E731
-    blank, rows = empty(n_envs), jnp.arange(n_envs)
+    rows, H = jnp.arange(n_envs), env.horizon
 
-    def body(c: tuple) -> tuple:
-        states, ts, carries, t, bufs, out, done, steps, key = c
-        key, k_act, k_step, k_reset = jax.random.split(key, 4)
-        carries, actions = jax.vmap(act)(carries, ts, jax.random.split(k_act, n_envs))
-        states, nts = jax.vmap(env.step)(jax.random.split(k_step, n_envs), states, actions)
-        bufs = bufs.replace(**{k: getattr(bufs, k).at[rows, t].set(v) for k, v in step_record(ts, nts).items()})
-        finished = nts.done
+    # Each env's buffer is not cleared when its episode ends: its steps past the new episode's
+    # length keep stale records, and the batch is cut to each episode's length once at the end
+    # (clearing every step cost a pass over all buffers per step).
+    def body(c: tuple, active: Array) -> tuple:
+        states, ts, carries, t, bufs, out, out_len, done, steps, key = c
+        key2, k_act, k_step, k_reset = jax.random.split(key, 4)
+        carries2, actions = jax.vmap(act)(carries, ts, jax.random.split(k_act, n_envs))
+        states2, nts = jax.vmap(env.step)(jax.random.split(k_step, n_envs), states, actions)
+        at = jnp.where(active, t, H)  # a finished (vmapped) collection writes nothing
+        bufs = bufs.replace(**{k: getattr(bufs, k).at[rows, at].set(v, mode="drop")
+                               for k, v in step_record(ts, nts).items()})
+        finished = nts.done & active
         slot = jnp.where(finished, (done + jnp.cumsum(finished) - 1) % count, count)  # FIFO of `count`
         out = jax.tree.map(lambda o, b: o.at[slot].set(b, mode="drop"), out, bufs)
+        out_len = out_len.at[slot].set(t + 1, mode="drop")
         fresh_states, fresh_ts = jax.vmap(env.reset)(jax.random.split(k_reset, n_envs))
-        states, ts = _where(finished, (fresh_states, fresh_ts), (states, nts))
-        carries = _where(finished, fresh_carries, carries)
-        bufs = _where(finished, blank, bufs)
-        t = jnp.where(finished, 0, t + 1)
-        return (states, ts, carries, t, bufs, out, done + jnp.sum(finished, dtype=jnp.int32),
-                steps + n_envs, key)
+        states2, ts2 = _where(finished, (fresh_states, fresh_ts), (states2, nts))
+        carries2 = _where(finished, fresh_carries, carries2)
+        small = (states2, ts2, carries2, jnp.where(finished, 0, t + 1), done + jnp.sum(finished, dtype=jnp.int32),
+                 steps + n_envs, key2)
+        small = jax.tree.map(lambda n, o: jnp.where(active, n, o), small, (states, ts, carries, t, done, steps, key))
+        states, ts, carries, t, done, steps, key = small
+        return states, ts, carries, t, bufs, out, out_len, done, steps, key
 
     zero = jnp.zeros((), jnp.int32)
-    init = (states, ts, fresh_carries, jnp.zeros((n_envs,), jnp.int32), blank, empty(count), zero, zero, key)
-    final = jax.lax.while_loop(lambda c: c[6] < count, body, init)
-    return final[5], final[7]
+    init = (states, ts, fresh_carries, jnp.zeros((n_envs,), jnp.int32), empty(n_envs), empty(count),
+            jnp.zeros((count,), jnp.int32), zero, zero, key)
+    final = masked_while(lambda c: c[7] < count, body, init)
+    keep = jnp.arange(H)[None, :] < final[6][:, None]  # [count, H]: the steps of each kept episode
+    out = jax.tree.map(lambda o: jnp.where(keep.reshape(keep.shape + (1,) * (o.ndim - 2)), o, 0), final[5])
+    return out, final[8]
 
 
 # ---------------------------------------------------------------------------------- builder

@@ -1,0 +1,58 @@
+"""``collect.masked_while``: the same results as ``lax.while_loop``, alone and under (nested) vmap."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from macmarl.collect import masked_while
+
+SLOTS = 8
+
+
+def _loops(limit: jax.Array, scale: jax.Array):
+    """Both loops on one element: count up to ``limit``, writing ``scale * i`` to slot i."""
+
+    def cond(c):
+        return c[0] < limit
+
+    def body(c, active):
+        i, total, buf = c
+        at = jnp.where(active, i, SLOTS)  # an inactive element writes nothing
+        buf = buf.at[at].set(scale * i, mode="drop")
+        i2, total2 = jnp.where(active, i + 1, i), jnp.where(active, total + scale * i, total)
+        return i2, total2, buf
+
+    init = (jnp.int32(0), jnp.float32(0.0), jnp.zeros(SLOTS))
+    masked = masked_while(cond, body, init)
+    plain = jax.lax.while_loop(cond, lambda c: body(c, True), init)
+    return masked, plain
+
+
+def test_masked_while_equals_while_loop_alone_and_under_nested_vmap():
+    rng = np.random.default_rng(0)
+    limits = jnp.asarray(rng.integers(0, SLOTS + 1, size=(3, 4)), jnp.int32)  # trip counts differ
+    scales = jnp.asarray(rng.normal(size=(3, 4)), jnp.float32)
+    cases = [
+        (_loops, limits[0, 0], scales[0, 0]),
+        (jax.vmap(_loops), limits[0], scales[0]),
+        (jax.vmap(jax.vmap(_loops)), limits, scales),
+    ]
+    for fn, limit, scale in cases:
+        masked, plain = jax.jit(fn)(limit, scale)
+        jax.tree.map(np.testing.assert_array_equal, masked, plain)
+        np.testing.assert_array_equal(masked[0], limit)  # every element ran its own trip count
+
+
+def test_masked_while_with_a_batched_value_closed_over():
+    """A limit captured from an outer vmap (a batched tracer in the closure) works the same."""
+    limits = jnp.asarray([0, 3, 8, 5], jnp.int32)
+
+    def outer(limit):
+        return _loops(limit, jnp.float32(2.0))
+
+    masked, plain = jax.jit(jax.vmap(outer))(limits)
+    jax.tree.map(np.testing.assert_array_equal, masked, plain)
+    np.testing.assert_array_equal(masked[0], limits)
+

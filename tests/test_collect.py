@@ -55,4 +55,3 @@ def test_masked_while_with_a_batched_value_closed_over():
     masked, plain = jax.jit(jax.vmap(outer))(limits)
     jax.tree.map(np.testing.assert_array_equal, masked, plain)
     np.testing.assert_array_equal(masked[0], limits)
-

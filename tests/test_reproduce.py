@@ -174,4 +174,5 @@ def test_optimal_and_best_known_lines_are_drawn_apart():
     rows = [{"seed": 0, "episodes": 10, "eval_return": 1.0}]
     optimal = plots._draw_panel(ax, {"M": rows}, "a", 2.0, "optimal", smooth=1)["optimal"]
     best = plots._draw_panel(ax, {"M": rows}, "b", 3.0, "best known", smooth=1)["best known"]
+    plots._pyplot().close(fig)
     assert optimal.get_linestyle() == "-." and best.get_linestyle() == ":"

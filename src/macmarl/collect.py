@@ -78,7 +78,7 @@ def _consts_while(cond: Callable, body: Callable, consts: tuple, carry: list) ->
     return loop(consts, carry)
 
 
-def _select(active: Array, new: Any, old: Any) -> Any:
+def select_tree(active: Array, new: Any, old: Any) -> Any:
     """``new`` where ``active`` else ``old``, leaf by leaf (``active`` a scalar)."""
     return jax.tree.map(lambda n, o: jnp.where(active, n, o), new, old)
 
@@ -120,7 +120,7 @@ def run_episode(env: MacroEnv, act: ActFn, carry: Any, key: Array) -> tuple[Epis
         state2, nts = env.step(k_step, state, actions)
         at = jnp.where(active, t, env.horizon)  # an inactive element writes nothing
         ep = ep.replace(**{k: getattr(ep, k).at[at].set(v, mode="drop") for k, v in step_record(ts, nts).items()})
-        t, state, ts, carry, key = _select(active, (t + 1, state2, nts, carry2, key2), (t, state, ts, carry, key))
+        t, state, ts, carry, key = select_tree(active, (t + 1, state2, nts, carry2, key2), (t, state, ts, carry, key))
         return t, state, ts, carry, ep, key
 
     init = (jnp.zeros((), jnp.int32), state, ts, carry, ep, key)

@@ -49,7 +49,7 @@ from flax import struct
 from macmarl import trajectories
 from macmarl.algos.value_based import Learner, make_optimizer, take
 from macmarl.collect import (Episode, collect, discounted_returns, empty_episode, masked_while, mean_return,
-                             step_record)
+                             select_tree, step_record)
 from macmarl.config import require
 from macmarl.envs.core import MacroEnv, TimeStep
 from macmarl.joint import joint_index, joint_mask, joint_size, split_joint
@@ -303,10 +303,9 @@ def collect_first_finished(env: MacroEnv, act: Callable, carry0: Any, key: Array
         fresh_states, fresh_ts = jax.vmap(env.reset)(jax.random.split(k_reset, n_envs))
         states2, ts2 = _where(finished, (fresh_states, fresh_ts), (states2, nts))
         carries2 = _where(finished, fresh_carries, carries2)
-        small = (states2, ts2, carries2, jnp.where(finished, 0, t + 1), done + jnp.sum(finished, dtype=jnp.int32),
-                 steps + n_envs, key2)
-        small = jax.tree.map(lambda n, o: jnp.where(active, n, o), small, (states, ts, carries, t, done, steps, key))
-        states, ts, carries, t, done, steps, key = small
+        new = (states2, ts2, carries2, jnp.where(finished, 0, t + 1), done + jnp.sum(finished, dtype=jnp.int32),
+               steps + n_envs, key2)
+        states, ts, carries, t, done, steps, key = select_tree(active, new, (states, ts, carries, t, done, steps, key))
         return states, ts, carries, t, bufs, out, out_len, done, steps, key
 
     zero = jnp.zeros((), jnp.int32)

@@ -443,6 +443,21 @@ def test_update_runs_under_jit_vmap_over_seeds(method, critic_input, primitive):
     assert not np.array_equal(*np.asarray(jax.tree.leaves(second.actor.params)[0]))  # the seeds differ
 
 
+@pytest.mark.parametrize("method", ["mac-iac", "mac-iaicc"])
+def test_update_runs_on_overcooked_under_vmap_over_seeds(method):
+    """Overcooked's planner is custom-vmapped inside the collectors' loops (a regression: its
+    constants were batched there, which it refuses)."""
+    env = make("overcooked-a", horizon=12)
+    cfg = ac.ActorCriticConfig(algo=method, train_freq=2, n_envs=2, n_step_td=3, c_target_update_freq=4)
+    algo = ac.make_train(cfg, env)
+    states = stack_init(algo, (0, 1))
+    update = jax.jit(jax.vmap(lambda s: algo.update(s, 1))).lower(states).compile(CHEAP)
+    after, metrics = update(states)
+    assert all(np.all(np.isfinite(np.asarray(v))) for v in metrics.values())
+    np.testing.assert_array_equal(np.asarray(after.episodes), [cfg.train_freq] * 2)
+    assert np.all(np.asarray(after.env_steps) > 0)
+
+
 def test_ref_collection_keeps_the_last_episodes_to_finish():
     """collect_first_finished against a Python-list runner with the same keys: auto-resetting envs,
     stop once `count` episodes finished, keep the last `count` (lower env index first per step)."""

@@ -55,3 +55,35 @@ def test_masked_while_with_a_batched_value_closed_over():
     masked, plain = jax.jit(jax.vmap(outer))(limits)
     jax.tree.map(np.testing.assert_array_equal, masked, plain)
     np.testing.assert_array_equal(masked[0], limits)
+
+
+TABLE = jnp.arange(SLOTS, dtype=jnp.float32)  # a constant the custom-vmapped helper closes over
+
+
+@jax.custom_batching.custom_vmap
+def _lookup(i):
+    return TABLE[i]
+
+
+@_lookup.def_vmap
+def _lookup_vmap(axis_size, in_batched, i):
+    return TABLE[i], in_batched[0]
+
+
+def test_masked_while_around_a_custom_vmap_that_closes_over_a_constant():
+    """A body calling a custom-vmapped function with its own constants (like the Overcooked
+    planner's exact search) works under vmap: its constants are not batched."""
+
+    def run(limit):
+        def body(c, active):
+            i, total = c
+            return jnp.where(active, i + 1, i), jnp.where(active, total + _lookup(i), total)
+
+        init = (jnp.int32(0), jnp.float32(0.0))
+        return masked_while(lambda c: c[0] < limit, body, init), jax.lax.while_loop(
+            lambda c: c[0] < limit, lambda c: body(c, True), init)
+
+    limits = jnp.asarray([[0, 3], [8, 5]], jnp.int32)
+    masked, plain = jax.jit(jax.vmap(jax.vmap(run)))(limits)
+    jax.tree.map(np.testing.assert_array_equal, masked, plain)
+    np.testing.assert_array_equal(masked[1], limits * (limits - 1) / 2)

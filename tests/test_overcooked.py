@@ -20,7 +20,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from macmarl.envs import make
+from macmarl.collect import collect, run_episode
+from macmarl.envs import make, random_actions
 from macmarl.envs.overcooked.env import (
     ENTITY_CODE,
     ENTITY_START,
@@ -717,6 +718,20 @@ def test_jit_vmap_matches_the_one_env_loop(name: str, primitive: bool) -> None:
     # The random batch is diverse, so the comparison means something.
     final = batched[-1][0].kitchen.agent_pos.reshape(n_envs, -1)
     assert len({tuple(p) for p in final}) > 100
+
+
+@pytest.mark.parametrize("name", ["overcooked-a", "overcooked-b"])
+def test_vmapped_episode_collection_equals_one_episode_at_a_time(name: str) -> None:
+    """``collect`` (its episode loop vmapped, with the planner's exact search inside) records the
+    same episodes as ``run_episode`` on each key alone."""
+    env = make(name, horizon=25)
+    act = lambda carry, ts, key: (carry, random_actions(key, ts.avail))  # noqa: E731
+    n_envs = 4
+    many = jax.jit(lambda k: collect(env, act, (), k, n_envs))(KEY)
+    one = jax.jit(lambda k: run_episode(env, act, (), k)[0])
+    for i, k in enumerate(jax.random.split(KEY, n_envs)):
+        jax.tree.map(lambda a, b: np.testing.assert_array_equal(a, b[i]), _np(one(k)), _np(many))
+    assert np.asarray(many.valid).sum() == n_envs * 25  # random play lasts to the horizon
 
 
 # ------------------------------------------------------------------------- rendering

@@ -68,11 +68,15 @@ def _consts_while(cond: Callable, body: Callable, consts: tuple, carry: list) ->
 
     @loop.def_vmap
     def batched(axis_size: int, in_batched: list, consts: tuple, carry: list) -> tuple[list, list]:
-        wide = lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *jnp.shape(x)))  # noqa: E731
-        consts, carry = (jax.tree.map(wide, x, b) for x, b in zip((consts, carry), in_batched))
-        each = jax.vmap(cond)
+        (cond_b, body_b), carry_b = in_batched
+        # every element gets its own carry; constants stay shared where they are (a custom-vmapped
+        # function in the body, such as the Overcooked planner, refuses batched constants of its own)
+        carry = [x if b else jnp.broadcast_to(x, (axis_size, *jnp.shape(x))) for x, b in zip(carry, carry_b)]
+        axes = lambda bs: jax.tree.map(lambda b: 0 if b else None, bs)  # noqa: E731
+        each = jax.vmap(cond, in_axes=(axes(cond_b), 0))
+        step = jax.vmap(body, in_axes=(axes(body_b), 0, 0))
         out = _consts_while(lambda k, c: jnp.any(each(k[0], c)),
-                            lambda k, c, a: jax.vmap(body)(k[1], c, a & each(k[0], c)), (consts, consts), carry)
+                            lambda k, c, a: step(k[1], c, a & each(k[0], c)), (consts, consts), carry)
         return out, [True] * len(out)
 
     return loop(consts, carry)

@@ -12,8 +12,8 @@ from typing import Any, Callable
 import jax
 import jax.numpy as jnp
 from flax import struct
-from jax.custom_batching import custom_vmap
 
+from macmarl.batching import masked_while, select_tree
 from macmarl.envs.core import MacroEnv, TimeStep
 
 Array = jax.Array
@@ -38,53 +38,6 @@ class Episode:
     @property
     def length(self) -> Array:
         return jnp.sum(self.valid, axis=-1)
-
-
-def masked_while(cond: Callable[[Any], Array], body: Callable[[Any, Array], Any], init: Any) -> Any:
-    """``lax.while_loop(cond, lambda c: body(c, True), init)`` that stays cheap under ``vmap``.
-
-    ``body(carry, active)`` must return ``carry`` unchanged where ``active`` is false (write big
-    buffers with out-of-range indices and ``mode="drop"``, select small leaves). Under ``vmap``
-    (at any depth) the loop runs while any element's ``cond`` holds and passes each element its
-    own ``active``; a plain vmapped ``while_loop`` would instead select every carry leaf, record
-    buffers included, at every step, which makes a step cost O(horizon). The results are the same.
-    """
-    flat, tree = jax.tree.flatten(init)
-    cond_j = jax.make_jaxpr(lambda *f: cond(jax.tree.unflatten(tree, f)))(*flat)
-    body_j = jax.make_jaxpr(lambda a, *f: jax.tree.leaves(body(jax.tree.unflatten(tree, f), a)))(True, *flat)
-    # the closed-over values (possibly batched tracers) become explicit operands of the loop
-    cond_fn = lambda k, c: jax.core.eval_jaxpr(cond_j.jaxpr, k, *c)[0]  # noqa: E731
-    body_fn = lambda k, c, a: jax.core.eval_jaxpr(body_j.jaxpr, k, a, *c)  # noqa: E731
-    out = _consts_while(cond_fn, body_fn, (list(cond_j.consts), list(body_j.consts)), flat)
-    return jax.tree.unflatten(tree, out)
-
-
-def _consts_while(cond: Callable, body: Callable, consts: tuple, carry: list) -> list:
-    """:func:`masked_while` on flat carries with explicit ``consts = (cond's, body's)``."""
-
-    @custom_vmap
-    def loop(consts: tuple, carry: list) -> list:
-        return jax.lax.while_loop(lambda c: cond(consts[0], c), lambda c: body(consts[1], c, True), carry)
-
-    @loop.def_vmap
-    def batched(axis_size: int, in_batched: list, consts: tuple, carry: list) -> tuple[list, list]:
-        (cond_b, body_b), carry_b = in_batched
-        # every element gets its own carry; constants stay shared where they are (a custom-vmapped
-        # function in the body, such as the Overcooked planner, refuses batched constants of its own)
-        carry = [x if b else jnp.broadcast_to(x, (axis_size, *jnp.shape(x))) for x, b in zip(carry, carry_b)]
-        axes = lambda bs: jax.tree.map(lambda b: 0 if b else None, bs)  # noqa: E731
-        each = jax.vmap(cond, in_axes=(axes(cond_b), 0))
-        step = jax.vmap(body, in_axes=(axes(body_b), 0, 0))
-        out = _consts_while(lambda k, c: jnp.any(each(k[0], c)),
-                            lambda k, c, a: step(k[1], c, a & each(k[0], c)), (consts, consts), carry)
-        return out, [True] * len(out)
-
-    return loop(consts, carry)
-
-
-def select_tree(active: Array, new: Any, old: Any) -> Any:
-    """``new`` where ``active`` else ``old``, leaf by leaf (``active`` a scalar)."""
-    return jax.tree.map(lambda n, o: jnp.where(active, n, o), new, old)
 
 
 def empty_episode(env: MacroEnv, ts: TimeStep) -> Episode:

@@ -5,7 +5,7 @@ A recurrent net is used two ways, by the same three pieces (``encode``, ``cell``
 * acting: :func:`recurrent_step` advances the hidden state only where the update mask ``u``
   is true (the agent's decision points) and holds it while the macro-action runs;
 * learning: :func:`recurrent_scan` runs the same rule over a stored sequence with
-  ``lax.scan`` and also returns the "next-history" outputs ``head(cell(h[t], enc(o'[t])))``.
+  ``lax.scan`` over the update steps alone and also returns the "next-history" outputs ``head(cell(h[t], enc(o'[t])))``.
 
 Per-agent networks keep their own parameters, stacked on a leading agent axis
 (:func:`init_stacked`) and applied with ``jax.vmap``.
@@ -13,6 +13,7 @@ Per-agent networks keep their own parameters, stacked on a leading agent axis
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -20,6 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import linen as nn
+
+from macmarl.batching import any_in_batch
 
 Array = jax.Array
 Params = Any
@@ -132,7 +135,74 @@ def recurrent_step(net: RecurrentNet, params: Params, h: Array, x: Array, u: Arr
     return h, net.apply(params, h, method=RecurrentNet.head)
 
 
-SCAN_UNROLL = 1  # time steps per iteration of the learning-time GRU loop (see docs/decisions.md)
+SCAN_CHUNK = 8  # updates per skippable block of the learning-time GRU loop
+
+
+def _block(net: RecurrentNet, params: Params, h: Array, first: Array, e: Array, count: Array) -> tuple[Array, Array]:
+    """Packed updates ``first .. first + C − 1`` from state ``h`` (those at or past ``count`` hold
+    it): the final state and the state after each."""
+    def step(h: Array, ke: tuple[Array, Array]) -> tuple[Array, Array]:
+        k, e = ke
+        h = jnp.where(k < count, net.apply(params, h, e, method=RecurrentNet.cell), h)
+        return h, h
+
+    return jax.lax.scan(step, h, (first + jnp.arange(e.shape[0]), e))
+
+
+def _starts(packed: Array) -> Array:
+    return jnp.arange(packed.shape[0], dtype=jnp.int32) * packed.shape[1]
+
+
+def _gru_blocks(net: RecurrentNet, params: Params, h0: Array, packed: Array, count: Array) -> Array:
+    def block(h: Array, inp: tuple[Array, Array]) -> tuple[Array, Array]:
+        first, e = inp
+        hold = lambda h: (h, jnp.broadcast_to(h, (e.shape[0], *h.shape)))  # noqa: E731
+        return jax.lax.cond(any_in_batch(first < count), lambda h: _block(net, params, h, first, e, count), hold, h)
+
+    return jax.lax.scan(block, h0, (_starts(packed), packed))[1]
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
+def gru_over_updates(net: RecurrentNet, params: Params, h0: Array, packed: Array, count: Array) -> Array:
+    """The GRU over the first ``count`` of the packed encodings ``[blocks, C, A]``: ``out[j, c]``
+    is the state after ``min(j·C + c + 1, count)`` updates from ``h0``.
+
+    Blocks past ``count`` (of every sequence, under ``vmap``) are skipped, forwards and backwards;
+    the backward pass recomputes each block's steps from its entry state instead of storing them.
+    """
+    return _gru_blocks(net, params, h0, packed, count)
+
+
+def _gru_fwd(net: RecurrentNet, params: Params, h0: Array, packed: Array, count: Array) -> tuple[Array, tuple]:
+    out = _gru_blocks(net, params, h0, packed, count)
+    return out, (params, h0, packed, count, out)
+
+
+def _gru_bwd(net: RecurrentNet, res: tuple, g_out: Array) -> tuple:
+    params, h0, packed, count, out = res
+    entry = jnp.concatenate([h0[None], out[:-1, -1]])  # the state entering each block
+
+    def back(carry: tuple, inp: tuple) -> tuple:
+        first, h, e, g_blk = inp
+
+        def run(carry: tuple) -> tuple:
+            g_h, g_p = carry
+            _, pull = jax.vjp(lambda p, h, e: _block(net, p, h, first, e, count), params, h, e)
+            gp, gh, ge = pull((g_h, g_blk))
+            return (gh, jax.tree.map(jnp.add, g_p, gp)), ge
+
+        def hold(carry: tuple) -> tuple:  # the block kept the state: every output was h
+            g_h, g_p = carry
+            return (g_h + jnp.sum(g_blk, axis=0), g_p), jnp.zeros_like(e)
+
+        return jax.lax.cond(any_in_batch(first < count), run, hold, carry)
+
+    init = (jnp.zeros_like(h0), jax.tree.map(jnp.zeros_like, params))
+    (g_h0, g_params), g_packed = jax.lax.scan(back, init, (_starts(packed), entry, packed, g_out), reverse=True)
+    return g_params, g_h0, g_packed, None
+
+
+gru_over_updates.defvjp(_gru_fwd, _gru_bwd)
 
 
 def recurrent_scan(
@@ -142,18 +212,22 @@ def recurrent_scan(
 
     Returns ``(ys [T, out], ys_next [T, out], hs [T, G])`` where ``ys[t] = head(h[t])`` and
     ``ys_next[t] = head(cell(h[t], enc(xs_next[t])))``, the value of the next history.
+
+    The GRU only moves at the update steps, so it runs over those alone: their inputs are moved
+    to the front and stepped through by :func:`gru_over_updates`; ``h[t]`` is then read back as
+    the state after the last update at or before ``t``.
     """
     h0 = jnp.zeros(net.sizes.gru) if h0 is None else h0
-    enc = net.apply(params, xs, method=RecurrentNet.encode)
-
-    def body(h: Array, inp: tuple[Array, Array]) -> tuple[Array, Array]:
-        e, u = inp
-        h = jnp.where(u, net.apply(params, h, e, method=RecurrentNet.cell), h)
-        return h, h
-
-    _, hs = jax.lax.scan(body, h0, (enc, us), unroll=SCAN_UNROLL)
-    ys = net.apply(params, hs, method=RecurrentNet.head)
+    us = jnp.asarray(us, bool)
+    T, C = us.shape[0], SCAN_CHUNK
+    blocks = -(-T // C)
+    done = jnp.cumsum(us.astype(jnp.int32))  # updates up to and including t
+    slot = jnp.where(us, done - 1, blocks * C)  # where each update's input goes; others dropped
+    packed = jnp.zeros((blocks * C, xs.shape[-1]), xs.dtype).at[slot].set(xs, mode="drop")
+    enc = net.apply(params, packed, method=RecurrentNet.encode).reshape(blocks, C, -1)
+    after = gru_over_updates(net, params, h0, enc, done[-1]).reshape(blocks * C, -1)
+    hs = jnp.where((done > 0)[:, None], after[jnp.maximum(done - 1, 0)], h0)
     enc_next = net.apply(params, xs_next, method=RecurrentNet.encode)
     h_next = net.apply(params, hs, enc_next, method=RecurrentNet.cell)
-    ys_next = net.apply(params, h_next, method=RecurrentNet.head)
-    return ys, ys_next, hs
+    return (net.apply(params, hs, method=RecurrentNet.head), net.apply(params, h_next, method=RecurrentNet.head),
+            hs)

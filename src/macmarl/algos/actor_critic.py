@@ -48,8 +48,8 @@ from flax import struct
 
 from macmarl import trajectories
 from macmarl.algos.value_based import Learner, make_optimizer, take
-from macmarl.collect import (Episode, collect, discounted_returns, empty_episode, masked_while, mean_return,
-                             select_tree, step_record)
+from macmarl.batching import masked_while, select_tree
+from macmarl.collect import Episode, collect, discounted_returns, empty_episode, mean_return, step_record
 from macmarl.config import require
 from macmarl.envs.core import MacroEnv, TimeStep
 from macmarl.joint import joint_index, joint_mask, joint_size, split_joint

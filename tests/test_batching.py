@@ -1,4 +1,4 @@
-"""``collect.masked_while``: the same results as ``lax.while_loop``, alone and under (nested) vmap."""
+"""``batching.masked_while``: the same results as ``lax.while_loop``, alone and under (nested) vmap."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from macmarl.collect import masked_while
+from macmarl.batching import masked_while
 
 SLOTS = 8
 

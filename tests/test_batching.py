@@ -1,4 +1,5 @@
-"""``batching.masked_while``: the same results as ``lax.while_loop``, alone and under (nested) vmap."""
+"""``batching``: ``masked_while`` gives the same results as ``lax.while_loop`` (alone and under
+nested vmap), and ``any_in_batch`` keeps a ``cond`` a branch under vmap."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from macmarl.batching import masked_while
+from macmarl.batching import any_in_batch, masked_while
 
 SLOTS = 8
 
@@ -87,3 +88,19 @@ def test_masked_while_around_a_custom_vmap_that_closes_over_a_constant():
     masked, plain = jax.jit(jax.vmap(jax.vmap(run)))(limits)
     jax.tree.map(np.testing.assert_array_equal, masked, plain)
     np.testing.assert_array_equal(masked[1], limits * (limits - 1) / 2)
+
+
+def test_any_in_batch_keeps_a_cond_a_branch_under_nested_vmap():
+    """Alone it is the flag; vmapped (twice) it is the flag of any element, and a ``cond`` on it
+    stays a ``cond`` (a batched predicate would make it compute both sides with a select)."""
+
+    def f(flag, x):
+        return jax.lax.cond(any_in_batch(flag), lambda x: x + 1.0, lambda x: x, x)
+
+    assert float(f(jnp.bool_(False), jnp.float32(2.0))) == 2.0
+    flags = jnp.asarray([[False, False], [False, True]])
+    xs = jnp.zeros((2, 2))
+    np.testing.assert_array_equal(jax.vmap(jax.vmap(f))(flags, xs), 1.0)  # one element asks: all run
+    np.testing.assert_array_equal(jax.vmap(jax.vmap(f))(jnp.zeros((2, 2), bool), xs), 0.0)
+    jaxpr = str(jax.make_jaxpr(jax.vmap(jax.vmap(f)))(flags, xs))
+    assert "cond[" in jaxpr and "select_n" not in jaxpr

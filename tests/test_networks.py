@@ -69,7 +69,8 @@ def test_nested_vmap_with_different_update_counts_equals_the_reference():
     new = run(lambda *a: recurrent_scan(NET, *a))(params, xs, us, xn)
     ref = run(dense_scan)(params, xs, us, xn)
     jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6), new, ref)
-    grad = lambda scan: jax.jit(jax.vmap(jax.vmap(jax.grad(_loss(scan)), in_axes=(None, 0, 0, 0)), in_axes=(None, 0, 0, 0)))  # noqa: E731
+    over = (None, 0, 0, 0)
+    grad = lambda scan: jax.jit(jax.vmap(jax.vmap(jax.grad(_loss(scan)), in_axes=over), in_axes=over))  # noqa: E731
     g_new = grad(lambda *a: recurrent_scan(NET, *a))(params, xs, us, xn)
     g_ref = grad(dense_scan)(params, xs, us, xn)
     jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6), g_new, g_ref)

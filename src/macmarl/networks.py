@@ -4,8 +4,8 @@ A recurrent net is used two ways, by the same three pieces (``encode``, ``cell``
 
 * acting: :func:`recurrent_step` advances the hidden state only where the update mask ``u``
   is true (the agent's decision points) and holds it while the macro-action runs;
-* learning: :func:`recurrent_scan` runs the same rule over a stored sequence with
-  ``lax.scan`` over the update steps alone and also returns the "next-history" outputs ``head(cell(h[t], enc(o'[t])))``.
+* learning: :func:`recurrent_scan` runs the same rule over a stored sequence, looping over its
+  update steps alone, and also returns the "next-history" outputs ``head(cell(h[t], enc(o'[t])))``.
 
 Per-agent networks keep their own parameters, stacked on a leading agent axis
 (:func:`init_stacked`) and applied with ``jax.vmap``.

@@ -44,7 +44,7 @@ from macmarl.collect import collect
 from macmarl.config import parse_overrides
 from macmarl.envs import random_actions
 
-from workloads import Workload, best_time, build, dot_flops, gemm_rate, xla_flops
+from workloads import PROFILE_EPS, Workload, best_time, build, dot_flops, gemm_rate, profile_inputs, xla_flops
 
 
 def _random_act(h, ts, key):
@@ -89,9 +89,8 @@ def _driver_pieces(w: Workload, state, reps: int) -> tuple[dict, Any]:
 
 def profile_actor_critic(w: Workload, reps: int) -> dict:
     a, cfg = w.algo, w.cfg
-    eps = jnp.full((w.seeds,), 0.5)
+    eps, keys = profile_inputs(w)
     drv, state = _driver_pieces(w, w.state, reps)
-    keys = jax.vmap(lambda k: jax.random.fold_in(k, 5))(w.keys)
     col = jax.jit(jax.vmap(a.collect_round))
     (batch, steps), col_s = best_time(col, state.actor.params, eps, keys, reps=reps)
     if cfg.ref_collection:
@@ -106,10 +105,10 @@ def profile_actor_critic(w: Workload, reps: int) -> dict:
     _, copy_s = best_time(jax.jit(jax.vmap(lambda c: c.copy_target(jnp.bool_(True)))), state.critic, reps=reps)
     one = jax.tree.map(lambda x: x[0], state)
     ts = jax.tree.map(lambda x: x[0], jax.vmap(a.env.reset)(w.keys[:1])[1])
-    act_flops = dot_flops(lambda p, ts: a.policy_step(p, a.carry0, ts, 0.5), one.actor.params, ts)
-    act_xla = xla_flops(lambda p, ts: a.policy_step(p, a.carry0, ts, 0.5), one.actor.params, ts)
+    act_flops = dot_flops(lambda p, ts: a.policy_step(p, a.carry0, ts, PROFILE_EPS), one.actor.params, ts)
+    act_xla = xla_flops(lambda p, ts: a.policy_step(p, a.carry0, ts, PROFILE_EPS), one.actor.params, ts)
     one_batch = jax.tree.map(lambda x: x[0], batch)
-    learn_flops = dot_flops(lambda ac, cr, b: a.learn(ac, cr, b, 0.5), one.actor, one.critic, one_batch)
+    learn_flops = dot_flops(lambda ac, cr, b: a.learn(ac, cr, b, PROFILE_EPS), one.actor, one.critic, one_batch)
     return {"env": env_s, "acting": max(col_s - env_s, 0.0), "batch": streams_s,
             "learn": max(learn_s - streams_s, 0.0), "targets": copy_s, **drv,
             "flops_per_iteration": (act_flops * drv["env_steps"] + learn_flops * w.seeds),
@@ -121,8 +120,7 @@ def profile_value_based(w: Workload, reps: int) -> dict:
     fill = jax.jit(jax.vmap(lambda s: a.update(s, max(cfg.start_train // cfg.n_envs, 1))), donate_argnums=0)
     state, _ = jax.block_until_ready(fill(w.state))  # replay past start_train, no timing
     drv, state = _driver_pieces(w, state, reps)
-    keys = jax.vmap(lambda k: jax.random.fold_in(k, 5))(w.keys)
-    eps = jnp.full((w.seeds,), 0.5)
+    eps, keys = profile_inputs(w)
     col = jax.jit(jax.vmap(lambda s, e, k: collect(a.env, a.behaviour_act(s, e), a.carry0, k, cfg.n_envs)))
     _, col_s = best_time(col, state, eps, keys, reps=reps)
     rnd = jax.jit(jax.vmap(lambda k: collect(a.env, _random_act, a.carry0, k, cfg.n_envs)))
@@ -137,9 +135,9 @@ def profile_value_based(w: Workload, reps: int) -> dict:
     per_seed = drv["grad_iters"] / w.seeds  # gradient iterations per training iteration and seed
     one = jax.tree.map(lambda x: x[0], state)
     one_b = jax.tree.map(lambda x: x[0], batches)
-    learn_flops = dot_flops(lambda d, c, b, db: a.learn(d, c, b, db, 0.5), one.dec, one.cen, *one_b)
+    learn_flops = dot_flops(lambda d, c, b, db: a.learn(d, c, b, db, PROFILE_EPS), one.dec, one.cen, *one_b)
     ts = jax.tree.map(lambda x: x[0], jax.vmap(a.env.reset)(w.keys[:1])[1])
-    act = lambda s, ts: a.behaviour_act(s, 0.5)(a.carry0, ts, jax.random.PRNGKey(0))  # noqa: E731
+    act = lambda s, ts: a.behaviour_act(s, PROFILE_EPS)(a.carry0, ts, jax.random.PRNGKey(0))  # noqa: E731
     act_flops = dot_flops(act, one, ts)
     return {"env": env_s, "acting": max(col_s - env_s, 0.0), "batch": sample_s * per_seed,
             "learn": learn_s * per_seed, "targets": copy_s, **drv,

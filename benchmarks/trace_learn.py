@@ -21,9 +21,8 @@ import re
 import tempfile
 
 import jax
-import jax.numpy as jnp
 
-from workloads import build
+from workloads import build, profile_inputs
 
 
 def trace_ops(fn, *args, reps: int) -> tuple[collections.Counter, collections.Counter]:
@@ -54,8 +53,7 @@ def main() -> None:
     if not hasattr(w.algo, "collect_round"):
         raise SystemExit(f"{args.workload}: trace_learn.py traces actor-critic learn steps; "
                          "use benchmarks/profile_train.py for value-based methods")
-    eps = jnp.full((w.seeds,), 0.5)
-    keys = jax.vmap(lambda k: jax.random.fold_in(k, 5))(w.keys)
+    eps, keys = profile_inputs(w)
     batch, _ = jax.jit(jax.vmap(w.algo.collect_round))(w.state.actor.params, eps, keys)
     learn = jax.jit(jax.vmap(w.algo.learn))
     total, calls = trace_ops(learn, w.state.actor, w.state.critic, batch, eps, reps=args.reps)

@@ -50,6 +50,14 @@ def build(name: str, seeds: int, overrides: dict | None = None) -> Workload:
     return Workload(name, cfg, env, algo, keys, state)
 
 
+PROFILE_EPS = 0.5  # the exploration rate the profiled rounds act with
+
+
+def profile_inputs(w: Workload) -> tuple[jax.Array, jax.Array]:
+    """The per-seed ε (:data:`PROFILE_EPS`) and keys one profiled collection round of ``w`` takes."""
+    return jnp.full((w.seeds,), PROFILE_EPS), jax.vmap(lambda k: jax.random.fold_in(k, 5))(w.keys)
+
+
 def best_time(f, *args, reps: int = 5) -> tuple[Any, float]:
     """Output and fastest wall time of ``reps`` calls of ``f`` after one warm-up call."""
     out = jax.block_until_ready(f(*args))

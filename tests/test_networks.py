@@ -1,5 +1,5 @@
-"""``networks.recurrent_scan`` (the GRU run over the update steps alone, in skippable blocks)
-against the plain reference: every primitive step through ``recurrent_step``'s rule."""
+"""``networks.recurrent_scan`` and ``recurrent_scan_batch`` (the GRU run over the update steps
+alone, in skippable blocks) against the plain reference: every primitive step through ``recurrent_step``'s rule."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from macmarl.networks import SCAN_CHUNK, NetSizes, RecurrentNet, init_recurrent, recurrent_scan
+from macmarl.networks import SCAN_CHUNK, NetSizes, RecurrentNet, init_recurrent, recurrent_scan, recurrent_scan_batch
 
 NET = RecurrentNet(NetSizes(mlp=6, gru=5, head=4), 3)
 IN = 7
@@ -74,3 +74,29 @@ def test_nested_vmap_with_different_update_counts_equals_the_reference():
     g_new = grad(lambda *a: recurrent_scan(NET, *a))(params, xs, us, xn)
     g_ref = grad(dense_scan)(params, xs, us, xn)
     jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6), g_new, g_ref)
+
+
+def test_a_batch_with_one_parameter_set_equals_the_reference_per_sequence():
+    """One parameter set over a batch whose sequences stop updating in different blocks, each with
+    its own h0, and the batch vmapped over two parameter sets (as over seeds): values and the
+    gradients of parameters (summed over the batch), inputs and h0 match the dense reference."""
+    T = 5 * SCAN_CHUNK
+    params, xs, us, xn = _data((4, T), 3, 0.4)
+    last = jnp.asarray([0, 2, 2 * SCAN_CHUNK + 1, T])  # updates only before these
+    us = us & (jnp.arange(T) < last[:, None])
+    h0 = jax.random.normal(jax.random.PRNGKey(9), (4, NET.sizes.gru))
+    ref_scan = jax.vmap(dense_scan, in_axes=(None, 0, 0, 0, 0))
+    new = jax.jit(lambda *a: recurrent_scan_batch(NET, *a))(params, xs, us, xn, h0)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6), new, ref_scan(params, xs, us, xn, h0))
+
+    def loss(scan):
+        def f(params, xs, h0):
+            ys, yn, hs = scan(params, xs, us, xn, h0)
+            return jnp.sum(jnp.sin(ys)) + jnp.sum(yn**2) + jnp.sum(hs)
+        return f
+
+    two = jax.tree.map(lambda p: jnp.stack([p, 0.5 * p]), params)
+    grad = lambda scan: jax.jit(jax.vmap(jax.grad(loss(scan), argnums=(0, 1, 2)), in_axes=(0, None, None)))  # noqa: E731
+    g_new = grad(lambda *a: recurrent_scan_batch(NET, *a))(two, xs, h0)
+    g_ref = grad(ref_scan)(two, xs, h0)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5), g_new, g_ref)

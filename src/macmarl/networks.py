@@ -4,8 +4,9 @@ A recurrent net is used two ways, by the same three pieces (``encode``, ``cell``
 
 * acting: :func:`recurrent_step` advances the hidden state only where the update mask ``u``
   is true (the agent's decision points) and holds it while the macro-action runs;
-* learning: :func:`recurrent_scan` runs the same rule over a stored sequence, looping over its
-  update steps alone, and also returns the "next-history" outputs ``head(cell(h[t], enc(o'[t])))``.
+* learning: :func:`recurrent_scan_batch` runs the same rule over a batch of stored sequences,
+  looping over their update steps alone, and also returns the "next-history" outputs
+  ``head(cell(h[t], enc(o'[t])))``.
 
 Per-agent networks keep their own parameters, stacked on a leading agent axis
 (:func:`init_stacked`) and applied with ``jax.vmap``.
@@ -139,11 +140,11 @@ SCAN_CHUNK = 8  # updates per skippable block of the learning-time GRU loop
 
 
 def _block(net: RecurrentNet, params: Params, h: Array, first: Array, e: Array, count: Array) -> tuple[Array, Array]:
-    """Packed updates ``first .. first + C − 1`` from state ``h`` (those at or past ``count`` hold
-    it): the final state and the state after each."""
+    """Packed updates ``first .. first + C − 1`` of a batch from states ``h [B, G]`` (those at or
+    past a sequence's ``count [B]`` hold its state): the final states and the states after each."""
     def step(h: Array, ke: tuple[Array, Array]) -> tuple[Array, Array]:
         k, e = ke
-        h = jnp.where(k < count, net.apply(params, h, e, method=RecurrentNet.cell), h)
+        h = jnp.where((k < count)[:, None], net.apply(params, h, e, method=RecurrentNet.cell), h)
         return h, h
 
     return jax.lax.scan(step, h, (first + jnp.arange(e.shape[0]), e))
@@ -153,22 +154,29 @@ def _starts(packed: Array) -> Array:
     return jnp.arange(packed.shape[0], dtype=jnp.int32) * packed.shape[1]
 
 
+def _needed(first: Array, count: Array) -> Array:
+    """Whether any sequence (of the batch, and of every enclosing ``vmap``) updates in the block."""
+    return any_in_batch(jnp.any(first < count))
+
+
 def _gru_blocks(net: RecurrentNet, params: Params, h0: Array, packed: Array, count: Array) -> Array:
     def block(h: Array, inp: tuple[Array, Array]) -> tuple[Array, Array]:
         first, e = inp
         hold = lambda h: (h, jnp.broadcast_to(h, (e.shape[0], *h.shape)))  # noqa: E731
-        return jax.lax.cond(any_in_batch(first < count), lambda h: _block(net, params, h, first, e, count), hold, h)
+        return jax.lax.cond(_needed(first, count), lambda h: _block(net, params, h, first, e, count), hold, h)
 
     return jax.lax.scan(block, h0, (_starts(packed), packed))[1]
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
 def gru_over_updates(net: RecurrentNet, params: Params, h0: Array, packed: Array, count: Array) -> Array:
-    """The GRU over the first ``count`` of the packed encodings ``[blocks, C, A]``: ``out[j, c]``
-    is the state after ``min(j·C + c + 1, count)`` updates from ``h0``.
+    """The GRU over the first ``count[b]`` of each sequence's packed encodings, time-major
+    ``[blocks, C, B, A]`` from states ``h0 [B, G]``: ``out[j, c, b]`` is sequence ``b``'s state after
+    ``min(j·C + c + 1, count[b])`` updates.
 
-    Blocks past ``count`` (of every sequence, under ``vmap``) are skipped, forwards and backwards;
-    the backward pass recomputes each block's steps from its entry state instead of storing them.
+    Blocks past every ``count`` (of the batch and of any enclosing ``vmap``) are skipped, forwards
+    and backwards; the backward pass recomputes each block's steps from its entry state instead of
+    storing them, and sums the weights' gradient over the batch inside each block's products.
     """
     return _gru_blocks(net, params, h0, packed, count)
 
@@ -180,7 +188,7 @@ def _gru_fwd(net: RecurrentNet, params: Params, h0: Array, packed: Array, count:
 
 def _gru_bwd(net: RecurrentNet, res: tuple, g_out: Array) -> tuple:
     params, h0, packed, count, out = res
-    entry = jnp.concatenate([h0[None], out[:-1, -1]])  # the state entering each block
+    entry = jnp.concatenate([h0[None], out[:-1, -1]])  # the states entering each block
 
     def back(carry: tuple, inp: tuple) -> tuple:
         first, h, e, g_blk = inp
@@ -191,11 +199,11 @@ def _gru_bwd(net: RecurrentNet, res: tuple, g_out: Array) -> tuple:
             gp, gh, ge = pull((g_h, g_blk))
             return (gh, jax.tree.map(jnp.add, g_p, gp)), ge
 
-        def hold(carry: tuple) -> tuple:  # the block kept the state: every output was h
+        def hold(carry: tuple) -> tuple:  # the block kept the states: every output was h
             g_h, g_p = carry
             return (g_h + jnp.sum(g_blk, axis=0), g_p), jnp.zeros_like(e)
 
-        return jax.lax.cond(any_in_batch(first < count), run, hold, carry)
+        return jax.lax.cond(_needed(first, count), run, hold, carry)
 
     init = (jnp.zeros_like(h0), jax.tree.map(jnp.zeros_like, params))
     (g_h0, g_params), g_packed = jax.lax.scan(back, init, (_starts(packed), entry, packed, g_out), reverse=True)
@@ -205,29 +213,48 @@ def _gru_bwd(net: RecurrentNet, res: tuple, g_out: Array) -> tuple:
 gru_over_updates.defvjp(_gru_fwd, _gru_bwd)
 
 
-def recurrent_scan(
+def _pack(xs: Array, us: Array, size: int) -> tuple[Array, Array]:
+    """One sequence's update-step inputs moved to the front of ``size`` slots (zeros after), and
+    ``done[t]``, the number of updates up to and including ``t``."""
+    done = jnp.cumsum(us.astype(jnp.int32))
+    slot = jnp.where(us, done - 1, size)  # where each update's input goes; the others are dropped
+    return jnp.zeros((size, xs.shape[-1]), xs.dtype).at[slot].set(xs, mode="drop"), done
+
+
+def recurrent_scan_batch(
     net: RecurrentNet, params: Params, xs: Array, us: Array, xs_next: Array, h0: Array | None = None
 ) -> tuple[Array, Array, Array]:
-    """Learning-time pass over one sequence ``[T, in]`` with update mask ``us [T]``.
+    """Learning-time pass over a batch of sequences ``[B, T, in]`` with update masks ``us [B, T]``
+    and one parameter set.
 
-    Returns ``(ys [T, out], ys_next [T, out], hs [T, G])`` where ``ys[t] = head(h[t])`` and
+    Returns ``(ys [B, T, out], ys_next [B, T, out], hs [B, T, G])`` where ``ys[t] = head(h[t])`` and
     ``ys_next[t] = head(cell(h[t], enc(xs_next[t])))``, the value of the next history.
 
-    The GRU only moves at the update steps, so it runs over those alone: their inputs are moved
-    to the front and stepped through by :func:`gru_over_updates`; ``h[t]`` is then read back as
-    the state after the last update at or before ``t``.
+    The GRU only moves at the update steps, so it runs over those alone: each sequence's inputs
+    are moved to the front and the batch is stepped through together by :func:`gru_over_updates`
+    (one product per step for the whole batch, in the backward pass too); ``h[t]`` is then read
+    back as the state after the last update at or before ``t``.
     """
-    h0 = jnp.zeros(net.sizes.gru) if h0 is None else h0
-    us = jnp.asarray(us, bool)
-    T, C = us.shape[0], SCAN_CHUNK
+    B, T = us.shape
+    C = SCAN_CHUNK
     blocks = -(-T // C)
-    done = jnp.cumsum(us.astype(jnp.int32))  # updates up to and including t
-    slot = jnp.where(us, done - 1, blocks * C)  # where each update's input goes; others dropped
-    packed = jnp.zeros((blocks * C, xs.shape[-1]), xs.dtype).at[slot].set(xs, mode="drop")
-    enc = net.apply(params, packed, method=RecurrentNet.encode).reshape(blocks, C, -1)
-    after = gru_over_updates(net, params, h0, enc, done[-1]).reshape(blocks * C, -1)
-    hs = jnp.where((done > 0)[:, None], after[jnp.maximum(done - 1, 0)], h0)
+    h0 = jnp.zeros((B, net.sizes.gru)) if h0 is None else h0
+    packed, done = jax.vmap(lambda x, u: _pack(x, jnp.asarray(u, bool), blocks * C))(xs, us)
+    enc = net.apply(params, packed, method=RecurrentNet.encode)  # [B, blocks·C, A]
+    enc = jnp.moveaxis(enc.reshape(B, blocks, C, -1), 0, 2)  # time-major [blocks, C, B, A]
+    after = gru_over_updates(net, params, h0, enc, done[:, -1])
+    after = jnp.moveaxis(after, 2, 0).reshape(B, blocks * C, -1)
+    read = lambda a, d, h: jnp.where((d > 0)[:, None], a[jnp.maximum(d - 1, 0)], h)  # noqa: E731
+    hs = jax.vmap(read)(after, done, h0)
     enc_next = net.apply(params, xs_next, method=RecurrentNet.encode)
     h_next = net.apply(params, hs, enc_next, method=RecurrentNet.cell)
     return (net.apply(params, hs, method=RecurrentNet.head), net.apply(params, h_next, method=RecurrentNet.head),
             hs)
+
+
+def recurrent_scan(
+    net: RecurrentNet, params: Params, xs: Array, us: Array, xs_next: Array, h0: Array | None = None
+) -> tuple[Array, Array, Array]:
+    """:func:`recurrent_scan_batch` for one sequence ``[T, in]`` (``us [T]``, ``h0 [G]``)."""
+    out = recurrent_scan_batch(net, params, xs[None], us[None], xs_next[None], None if h0 is None else h0[None])
+    return jax.tree.map(lambda y: y[0], out)

@@ -53,7 +53,7 @@ from macmarl.collect import Episode, collect, discounted_returns, empty_episode,
 from macmarl.config import require
 from macmarl.envs.core import MacroEnv, TimeStep
 from macmarl.joint import joint_index, joint_mask, joint_size, split_joint
-from macmarl.networks import (NetSizes, RecurrentNet, StateMLP, init_recurrent, init_stacked, recurrent_scan,
+from macmarl.networks import (NetSizes, RecurrentNet, StateMLP, init_recurrent, init_stacked, recurrent_scan_batch,
                               recurrent_step)
 
 Array = jax.Array
@@ -429,7 +429,7 @@ def make_train(cfg: ActorCriticConfig, env: MacroEnv) -> ActorCritic:
 
     def member_scan(net: RecurrentNet, p: Any, x: Array, u: Array, xn: Array) -> tuple[Array, Array]:
         """Learning-time pass of one member over a batch ``[B, T, in]``: ``(y, y_next)``."""
-        ys, yn, _ = jax.vmap(lambda x, u, xn: recurrent_scan(net, p, x, u, xn))(x, u, xn)
+        ys, yn, _ = recurrent_scan_batch(net, p, x, u, xn)
         return ys, yn
 
     def member_values(p: Any, x: Array, u: Array, xn: Array) -> tuple[Array, Array]:

@@ -33,7 +33,7 @@ from macmarl.collect import Episode, collect, discounted_returns, mean_return
 from macmarl.config import require
 from macmarl.envs.core import MacroEnv, TimeStep, random_actions
 from macmarl.joint import conditional_argmax, joint_index, joint_size, split_joint
-from macmarl.networks import NetSizes, RecurrentNet, init_recurrent, init_stacked, recurrent_scan, recurrent_step
+from macmarl.networks import NetSizes, RecurrentNet, init_recurrent, init_stacked, recurrent_scan_batch, recurrent_step
 
 Array = jax.Array
 
@@ -303,7 +303,7 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
 
     # ------------------------------------------------------------------ losses
     def scan_batch(net: RecurrentNet, params: Any, xs: Array, us: Array, xn: Array) -> tuple[Array, Array]:
-        ys, yn, _ = jax.vmap(lambda x, u, n: recurrent_scan(net, params, x, u, n))(xs, us, xn)
+        ys, yn, _ = recurrent_scan_batch(net, params, xs, us, xn)
         return ys, yn
 
     def dec_inputs(batch: dict, i: int | Array) -> tuple[Array, Array, Array]:

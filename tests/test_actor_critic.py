@@ -27,7 +27,7 @@ from macmarl.envs import make
 from macmarl.envs.core import TimeStep
 from macmarl.envs.wrappers import LastActionObs
 from macmarl.joint import joint_mask
-from toy_env import Workers
+from toy_env import Workers, random_episodes
 
 GAMMA = 0.9
 METHODS = ac.METHODS
@@ -405,6 +405,26 @@ def test_update_losses_match_reference(method, extra):
     assert float(metrics["critic_loss"]) == pytest.approx(np.mean(c_losses), rel=1e-4, abs=1e-5)
     assert float(metrics["actor_loss"]) == pytest.approx(np.mean(a_losses), rel=1e-4, abs=1e-5)
     assert not np.allclose(v_new, v_old)  # the advantage really used the updated critic
+
+
+@pytest.mark.parametrize("method", ["mac-iaicc", "mac-cac"])
+def test_learning_on_the_cut_batch_equals_learning_on_the_full_horizon(method):
+    """``prefix_cuts``: the update on the batch cut to the shortest length holding its episodes
+    (chosen over every vmapped seed) is the update on the whole padded horizon."""
+    H = 40  # cuts at 16, 24 and 40
+    batches = [random_episodes(1, [7, 12], H), random_episodes(2, [19, 5], H), random_episodes(3, [31, 9], H)]
+    both = jax.tree.map(lambda *x: jnp.stack(x), batches[0], batches[1])  # live 19: cut 24
+    wide = jax.tree.map(lambda *x: jnp.stack(x), batches[0], batches[2])  # live 31: whole horizon
+    results = {}
+    for cuts in (1, 3):
+        cfg = ac.ActorCriticConfig(algo=method, train_freq=2, n_envs=2, gamma=GAMMA, n_step_td=2, prefix_cuts=cuts)
+        algo = ac.make_train(cfg, Workers())
+        states = stack_init(algo, (0, 1))
+        learn = jax.vmap(lambda s, ep: algo.learn(s.actor, s.critic, ep, jnp.float32(0.2)))
+        results[cuts] = [run_cheap(learn, states, b) for b in (both, wide)]
+    for full, cut in zip(results[1], results[3]):
+        for x, y in zip(jax.tree.leaves(full), jax.tree.leaves(cut)):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
 
 
 # ------------------------------------------------------------------- updates under jit/vmap

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from macmarl.batching import any_in_batch, masked_while
+from macmarl.batching import any_in_batch, masked_while, max_in_batch, on_live_prefix, prefix_lengths
 
 SLOTS = 8
 
@@ -104,3 +104,37 @@ def test_any_in_batch_keeps_a_cond_a_branch_under_nested_vmap():
     np.testing.assert_array_equal(jax.vmap(jax.vmap(f))(jnp.zeros((2, 2), bool), xs), 0.0)
     jaxpr = str(jax.make_jaxpr(jax.vmap(jax.vmap(f)))(flags, xs))
     assert "cond[" in jaxpr and "select_n" not in jaxpr
+
+
+def test_max_in_batch_is_the_maximum_over_every_enclosing_vmap():
+    assert int(max_in_batch(jnp.int32(3))) == 3
+    xs = jnp.asarray([[1, 7], [4, 2]], jnp.int32)
+    np.testing.assert_array_equal(jax.vmap(jax.vmap(max_in_batch))(xs), 7)
+    np.testing.assert_array_equal(jax.vmap(max_in_batch)(xs[0]), 7)
+
+
+def test_prefix_lengths_halve_the_horizon_down_to_the_shortest():
+    assert prefix_lengths(100, 3) == (32, 56, 100)
+    assert prefix_lengths(200, 3) == (56, 104, 200)
+    assert prefix_lengths(100, 1) == (100,)
+    assert prefix_lengths(40, 3) == (16, 24, 40)
+    assert prefix_lengths(24, 3) == (16, 24)  # 8 is below the shortest cut
+    assert prefix_lengths(10, 3) == (10,)
+
+
+def test_on_live_prefix_cuts_to_the_longest_sequence_of_the_whole_vmapped_batch():
+    """The function sees the shortest cut holding every valid step of every vmapped element, and
+    the choice stays a real branch (``cond``/``switch``) under ``vmap``."""
+    T, lengths = 40, (8, 24, 40)
+    valid_of = lambda n: jnp.arange(T)[None, :] < jnp.asarray([[n], [2]])  # noqa: E731  [B=2, T]
+    seen = lambda tree, valid: on_live_prefix(lambda t: jnp.int32(t.shape[1]), tree, valid, lengths)  # noqa: E731
+    x = jnp.zeros((2, T, 3))
+    assert int(seen(x, valid_of(5))) == 8
+    assert int(seen(x, valid_of(8))) == 8
+    assert int(seen(x, valid_of(9))) == 24
+    assert int(seen(x, valid_of(40))) == 40
+    valids = jnp.stack([valid_of(3), valid_of(17)])  # two vmapped batches: the longer one decides
+    np.testing.assert_array_equal(jax.vmap(seen)(jnp.stack([x, x]), valids), [24, 24])
+    jaxpr = str(jax.make_jaxpr(jax.vmap(seen))(jnp.stack([x, x]), valids))
+    alone = str(jax.make_jaxpr(seen)(x, valids[0]))
+    assert "cond[" in jaxpr and jaxpr.count("select_n") == alone.count("select_n")  # no select of the branches

@@ -22,7 +22,7 @@ from macmarl.algos import ppo
 from macmarl.collect import run_episode
 from macmarl.config import ConfigError
 from macmarl.envs import make
-from toy_env import Workers
+from toy_env import Workers, random_episodes
 
 CHEAP = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
 
@@ -233,6 +233,28 @@ def test_update_runs_under_jit_vmap_over_seeds(method, extra):
     assert not all(np.array_equal(x, y) for x, y in zip(leaves(first.critic.params), leaves(states.critic.params)))
     if cfg.value_norm:
         assert np.all(np.asarray(second.value_norm.debias) > np.asarray(first.value_norm.debias))
+
+
+@pytest.mark.parametrize("method", ["mac-ippo", "mac-mappo"])
+def test_update_on_the_cut_batch_equals_the_update_on_the_full_horizon(method):
+    """``prefix_cuts``: cutting the padded horizon to the batch's longest episode (over every
+    vmapped seed) changes nothing, value normalisation and minibatches included."""
+    H = 40  # cuts at 16, 24 and 40
+    batches = [random_episodes(s, n, H) for s, n in ((1, [7, 12, 3, 9]), (2, [19, 5, 8, 2]), (3, [31, 9, 4, 6]))]
+    stack = lambda a, b: jax.tree.map(lambda *x: jnp.stack(x), a, b)  # noqa: E731
+    results = {}
+    for cuts in (1, 3):
+        cfg = ppo.PPOConfig(algo=method, train_freq=4, n_envs=4, epochs=2, minibatches=2, value_norm=True,
+                            value_clip=0.2, prefix_cuts=cuts)
+        algo = ppo.make_train(cfg, Workers())
+        states = jax.tree.map(lambda *x: jnp.stack(x), *[algo.init(jax.random.PRNGKey(s)) for s in (0, 1)])
+        learn = jax.vmap(lambda s, ep, k: algo.learn(s, ep, jnp.float32(0.1), jnp.float32(0.01), k))
+        keys = jax.random.split(jax.random.PRNGKey(7), 2)
+        results[cuts] = [run_cheap(learn, states, b, keys) for b in (stack(batches[0], batches[1]),
+                                                                      stack(batches[0], batches[2]))]
+    for full, cut in zip(results[1], results[3]):
+        for x, y in zip(jax.tree.leaves(full), jax.tree.leaves(cut)):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
 
 
 def test_validate_names_the_fix():

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
+from macmarl.collect import Episode
 from macmarl.envs.core import MacroEnv, StepResult
 
 DURATION = jnp.array([1, 2, 3])
@@ -61,3 +63,19 @@ class Workers(MacroEnv):
 
     def global_state(self, s):
         return jnp.concatenate([s.left.astype(jnp.float32), s.job.astype(jnp.float32), s.earned[None]])
+
+
+def random_episodes(seed: int, lengths: list[int], horizon: int) -> Episode:
+    """Random records of :class:`Workers`-shaped episodes (two agents) with ``lengths`` valid steps each, padded to ``horizon`` with
+    random (invalid) junk; the last one ends terminally, the others by the time limit."""
+    rng = np.random.default_rng(seed)
+    B = len(lengths)
+    valid = np.arange(horizon)[None, :] < np.asarray(lengths)[:, None]
+    done = rng.random((B, horizon, 2)) < 0.4
+    term = np.zeros((B, horizon), bool)
+    term[-1, lengths[-1] - 1] = True
+    f = lambda *s: jnp.asarray(rng.normal(size=s), jnp.float32)  # noqa: E731
+    return Episode(obs=f(B, horizon, 2, 4), next_obs=f(B, horizon, 2, 4), state=f(B, horizon, 5),
+                   next_state=f(B, horizon, 5), action=jnp.asarray(rng.integers(0, 3, size=(B, horizon, 2)), jnp.int32),
+                   mac_done=jnp.asarray(done), reward=jnp.asarray(rng.integers(-3, 4, size=(B, horizon)), jnp.float32),
+                   terminal=jnp.asarray(term), valid=jnp.asarray(valid), avail_next=jnp.ones((B, horizon, 2, 3), bool))

@@ -4,7 +4,8 @@ A vmapped ``while_loop`` runs as long as its longest element and selects every c
 every step, and a vmapped ``cond`` computes both branches. The helpers here use
 ``jax.custom_batching.custom_vmap`` to do better where the caller can make the skipped work a
 no-op: :func:`masked_while` lets finished elements drop their writes, :func:`any_in_batch` lets a
-``cond`` skip a branch that no element needs.
+``cond`` skip a branch that no element needs, and :func:`on_live_prefix` runs a function on
+horizon-padded sequences cut to the length the whole batch needs.
 """
 
 from __future__ import annotations
@@ -32,6 +33,49 @@ def any_in_batch(flag: Array) -> Array:
 @any_in_batch.def_vmap
 def _any_in_batch_vmap(axis_size: int, in_batched: list[bool], flag: Array) -> tuple[Array, bool]:
     return (any_in_batch(jnp.any(flag)) if in_batched[0] else flag), False
+
+
+@custom_vmap
+def max_in_batch(x: Array) -> Array:
+    """``x`` itself; under ``vmap`` (any depth) its maximum over the elements, unbatched."""
+    return jnp.asarray(x)
+
+
+@max_in_batch.def_vmap
+def _max_in_batch_vmap(axis_size: int, in_batched: list[bool], x: Array) -> tuple[Array, bool]:
+    return (max_in_batch(jnp.max(x, axis=0)) if in_batched[0] else x), False
+
+
+def prefix_lengths(horizon: int, count: int, shortest: int = 16, multiple: int = 8) -> tuple[int, ...]:
+    """Up to ``count`` lengths to cut horizon-padded sequences to: the horizon and its successive
+    halves (rounded up to ``multiple``) down to ``shortest``, ascending."""
+    sizes, n = {horizon}, horizon
+    for _ in range(count - 1):
+        n = -(-(n // 2) // multiple) * multiple
+        if n < shortest or n >= horizon:
+            break
+        sizes.add(n)
+    return tuple(sorted(sizes))
+
+
+def on_live_prefix(fn: Callable[[Any], Any], tree: Any, valid: Array, lengths: tuple[int, ...]) -> Any:
+    """``fn(tree)`` with every leaf of ``tree`` (``[B, T, ...]``) cut on its time axis to the
+    shortest of ``lengths`` that holds each sequence's last valid step (``valid [B, T]``).
+
+    The length is chosen once for the whole batch, including every enclosing ``vmap`` (so the
+    ``switch`` between the cuts stays a real branch), and ``fn`` must give the same result on
+    any cut that keeps every valid step: the work that scales with the padded horizon then
+    scales with the longest sequence of the batch. The largest length must be ``T``.
+    """
+    T = valid.shape[1]
+    if lengths[-1] != T:
+        raise ValueError(f"the longest cut must be the padded length {T}, got {lengths}")
+    if len(lengths) == 1:
+        return fn(tree)
+    live = jnp.max(jnp.where(valid, jnp.arange(1, T + 1), 0))
+    index = jnp.sum(max_in_batch(live) > jnp.asarray(lengths[:-1]))
+    cut = lambda n: lambda t: fn(jax.tree.map(lambda x: x[:, :n], t))  # noqa: E731
+    return jax.lax.switch(index, [cut(n) for n in lengths], tree)
 
 
 def masked_while(cond: Callable[[Any], Array], body: Callable[[Any, Array], Any], init: Any) -> Any:

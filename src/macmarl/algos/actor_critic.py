@@ -48,7 +48,7 @@ from flax import struct
 
 from macmarl import trajectories
 from macmarl.algos.value_based import Learner, make_optimizer, take
-from macmarl.batching import masked_while, select_tree
+from macmarl.batching import masked_while, on_live_prefix, prefix_lengths, select_tree
 from macmarl.collect import Episode, collect, discounted_returns, empty_episode, mean_return, step_record
 from macmarl.config import require
 from macmarl.envs.core import MacroEnv, TimeStep
@@ -109,12 +109,13 @@ class ActorCriticConfig:
     critic_mid: int = 32  # c_mid_layer_size of the state critic
     eval_freq: int = 100  # evaluate every eval_freq − eval_freq % train_freq episodes
     eval_episodes: int = 10
+    prefix_cuts: int = 3  # learn on the batch cut to the shortest of H, H/2, H/4 holding every episode
 
     def validate(self) -> None:
         require(self.algo in METHODS, f"algo must be one of {list(METHODS)}, got {self.algo!r}")
         for name in ("total_episodes", "train_freq", "n_envs", "c_train_iteration", "c_target_update_freq",
                      "eps_stable_at", "eval_freq", "eval_episodes", "actor_mlp", "actor_gru", "actor_head",
-                     "critic_mlp", "critic_gru", "critic_head", "critic_mid"):
+                     "critic_mlp", "critic_gru", "critic_head", "critic_mid", "prefix_cuts"):
             require(getattr(self, name) >= 1, f"config field {name!r} must be at least 1, got {getattr(self, name)}")
         require(self.n_step_td >= 0, f"n_step_td must be >= 0 (0 or 1 = one-step), got {self.n_step_td}")
         require(0.0 < self.gamma <= 1.0, f"gamma must be in (0, 1], got {self.gamma}")
@@ -479,7 +480,12 @@ def make_train(cfg: ActorCriticConfig, env: MacroEnv) -> ActorCritic:
         return learner.replace(params=params, opt=opt), out
 
     def learn(actor: Learner, critic: Learner, ep: Episode, eps: Array) -> tuple[Learner, Learner, dict]:
-        """One update on a fresh batch (spec §10.x actor-critic pseudocode)."""
+        """One update on a fresh batch (spec §10.x actor-critic pseudocode), on the batch cut to
+        the shortest of ``prefix_cuts`` lengths that holds all its episodes (same result)."""
+        lengths = prefix_lengths(ep.valid.shape[1], cfg.prefix_cuts)
+        return on_live_prefix(lambda e: learn_on(actor, critic, e, eps), ep, ep.valid, lengths)
+
+    def learn_on(actor: Learner, critic: Learner, ep: Episode, eps: Array) -> tuple[Learner, Learner, dict]:
         a_s, c_s, der = streams(ep)
         _, boot = critic_values(critic.target, c_s)
         targets = jax.lax.stop_gradient(n_step_targets(c_s, der.term, boot, cfg.n_step_td))

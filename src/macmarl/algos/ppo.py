@@ -42,6 +42,7 @@ from flax import struct
 from macmarl import trajectories
 from macmarl.algos import actor_critic as ac
 from macmarl.algos.value_based import Learner, make_optimizer, take
+from macmarl.batching import on_live_prefix, prefix_lengths
 from macmarl.collect import Episode, collect, discounted_returns, mean_return
 from macmarl.config import require
 from macmarl.envs.core import MacroEnv
@@ -93,12 +94,13 @@ class PPOConfig:
     critic_mid: int = 32
     eval_freq: int = 100
     eval_episodes: int = 10
+    prefix_cuts: int = 3  # update on the batch cut to the shortest of H, H/2, H/4 holding every episode
 
     def validate(self) -> None:
         require(self.algo in METHODS, f"algo must be one of {list(METHODS)}, got {self.algo!r}")
         for name in ("total_episodes", "train_freq", "n_envs", "epochs", "minibatches", "eps_stable_at",
                      "eval_freq", "eval_episodes", "actor_mlp", "actor_gru", "actor_head", "critic_mlp",
-                     "critic_gru", "critic_head", "critic_mid"):
+                     "critic_gru", "critic_head", "critic_mid", "prefix_cuts"):
             require(getattr(self, name) >= 1, f"config field {name!r} must be at least 1, got {getattr(self, name)}")
         require(0.0 < self.gamma <= 1.0, f"gamma must be in (0, 1], got {self.gamma}")
         require(0.0 <= self.gae_lambda <= 1.0, f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
@@ -128,7 +130,7 @@ class PPOConfig:
         same = ("env", "primitive", "horizon", "total_episodes", "gamma", "optimizer", "train_freq", "n_envs",
                 "ref_collection", "eps_start", "eps_end", "eps_stable_at", "critic_input", "obs_last_action",
                 "actor_mlp", "actor_gru", "actor_head", "critic_mlp", "critic_gru", "critic_head", "critic_mid",
-                "eval_freq", "eval_episodes")
+                "eval_freq", "eval_episodes", "prefix_cuts")
         return ac.ActorCriticConfig(algo=STREAMS[self.algo], **{k: getattr(self, k) for k in same})
 
 
@@ -323,7 +325,12 @@ def make_train(cfg: PPOConfig, env: MacroEnv) -> PPO:
         return jax.tree.map(lambda x: jnp.take(x, idx, axis=1), d)
 
     def learn(state: PPOState, ep: Episode, eps: Array, w_h: Array, key: Array) -> tuple[PPOState, dict]:
-        """One PPO update on a fresh batch: ``epochs`` × ``minibatches`` steps of each net."""
+        """One PPO update on a fresh batch: ``epochs`` × ``minibatches`` steps of each net, on the
+        batch cut to the shortest of ``prefix_cuts`` lengths that holds all its episodes."""
+        lengths = prefix_lengths(ep.valid.shape[1], cfg.prefix_cuts)
+        return on_live_prefix(lambda e: learn_on(state, e, eps, w_h, key), ep, ep.valid, lengths)
+
+    def learn_on(state: PPOState, ep: Episode, eps: Array, w_h: Array, key: Array) -> tuple[PPOState, dict]:
         d = prepare(state, ep, eps)
         vn = update_norm(state.value_norm, d["ret"], d["c_s"].loss) if cfg.value_norm else state.value_norm
 

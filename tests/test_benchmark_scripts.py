@@ -33,3 +33,18 @@ def test_train_throughput_times_the_pure_update_of_both_actor_critic_families(fa
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
     seconds = bench.pure_update_s(algo, cfg, jax.vmap(algo.init)(keys), keys)
     assert np.isfinite(seconds) and seconds > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("workload", ["box-pushing-6x6:mac-iaicc", "warehouse-a:mac-dec-q"])
+def test_learn_cut_times_the_learn_step_of_both_families_on_ended_batches(workload, monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    bench = load_script("learn_cut")
+    w = bench.build(workload, 2, {"horizon": 24})  # cuts at 16 and 24
+    learn, params, ended, extra = bench.learn_pieces(w)
+    for live in (24, 10):
+        batch = ended(live)
+        valid = batch.valid if hasattr(batch, "valid") else batch["valid"]
+        assert not np.any(np.asarray(valid)[..., live:])
+        out = jax.block_until_ready(learn(*params, batch, *extra))
+        assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(out))

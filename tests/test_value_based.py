@@ -15,7 +15,7 @@ from macmarl.collect import collect
 from macmarl.envs.eager import EagerEnv
 from macmarl.joint import conditional_argmax, joint_components, joint_index, joint_mask, split_joint
 from macmarl.networks import NetSizes, RecurrentNet
-from toy_env import Workers
+from toy_env import Workers, random_episodes
 
 GAMMA = 0.9
 
@@ -257,6 +257,37 @@ def test_update_runs_vmapped_over_seeds_and_learns_something(algo):
     losses = np.asarray(metrics["loss_dec"] + metrics["loss_cen"])
     assert np.all(np.isfinite(losses))
     assert np.all(losses[:, -1] > 0)
+
+
+@pytest.mark.parametrize("algo", ["mac-dec-q", "mac-cen-q", "parallel-mac-dec-ddrqn"])
+def test_learning_on_the_cut_batch_equals_learning_on_the_full_horizon(algo):
+    """``prefix_cuts`` with whole sampled episodes: the gradient iteration on the batches cut to
+    the shortest length holding every episode of both batches and of every vmapped seed is the one
+    on the whole padded horizon."""
+    H = 40  # cuts at 16, 24 and 40
+    parallel = algo.startswith("parallel")
+    pair = lambda a, b: jax.tree.map(lambda *x: jnp.stack(x), a, b)  # noqa: E731
+    results = {}
+    for cuts in (1, 3):
+        cfg = ValueConfig(algo=algo, gamma=GAMMA, dec_gru=6, cen_gru=7, batch_size=2, buffer_size=4,
+                          sample_episodes=True, prefix_cuts=cuts)
+        vb = make_train(cfg, Workers(horizon=H))
+        batch = lambda seed, lengths: vb.episode_batch(random_episodes(seed, lengths, H))  # noqa: E731
+        long = batch(6, [31, 4])
+        # (seed 0's batch, its dec-env batch, seed 1's, its dec-env batch): the longest episode is
+        # seed 1's 19 steps (cut 24), then 31 steps in seed 0's dec-env batch (Parallel) or batch
+        cases = [(batch(1, [7, 12]), batch(4, [3, 9]), batch(2, [19, 5]), batch(5, [6, 2])),
+                 (batch(1, [7, 12]), long, batch(2, [19, 5]), batch(5, [6, 2])) if parallel
+                 else (long, None, batch(2, [19, 5]), None)]
+        states = jax.vmap(vb.init)(jax.random.split(jax.random.PRNGKey(0), 2))
+        learn = jax.jit(jax.vmap(lambda s, b, db: vb.learn(s.dec, s.cen, b, db, jnp.float32(0.3))))
+        results[cuts] = []
+        for b0, d0, b1, d1 in cases:
+            d0, d1 = (d0, d1) if parallel else (b0, b1)
+            results[cuts].append(learn(states, pair(b0, b1), pair(d0, d1)))
+    for full, cut in zip(results[1], results[3]):
+        for x, y in zip(jax.tree.leaves(full), jax.tree.leaves(cut)):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
 
 
 def test_paced_updates_add_up_to_one_per_train_freq_steps():

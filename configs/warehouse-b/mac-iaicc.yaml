@@ -29,6 +29,3 @@ critic_head: 32
 critic_mid: 32
 eval_freq: 100
 eval_episodes: 10
-# Warehouse episodes run to the horizon, so learning on a cut horizon (prefix_cuts) would only cost:
-# docs/benchmarks.md, "Learning on the horizon the batch needs".
-prefix_cuts: 1

@@ -29,6 +29,7 @@ import optax
 from flax import struct
 
 from macmarl import buffers, trajectories
+from macmarl.batching import on_live_prefix, prefix_lengths
 from macmarl.collect import Episode, collect, discounted_returns, mean_return
 from macmarl.config import require
 from macmarl.envs.core import MacroEnv, TimeStep, random_actions
@@ -80,12 +81,13 @@ class ValueConfig:
     cen_explore_end: int | None = None  # DDRQN: episode after which exploration is decentralized
     eval_freq: int = 100  # training episodes between evaluations
     eval_episodes: int = 1
+    prefix_cuts: int = 3  # with sample_episodes: learn on the batch cut to the shortest of H, H/2, H/4 holding every episode
 
     def validate(self) -> None:
         require(self.algo in METHODS, f"algo must be one of {list(METHODS)}, got {self.algo!r}")
         for name in ("total_episodes", "n_envs", "batch_size", "train_freq", "buffer_size",
                      "trace_len", "target_update_freq", "eps_decay_episodes", "eval_freq",
-                     "eval_episodes", "dec_mlp", "dec_gru", "dec_head", "cen_mlp", "cen_gru", "cen_head"):
+                     "eval_episodes", "dec_mlp", "dec_gru", "dec_head", "cen_mlp", "cen_gru", "cen_head", "prefix_cuts"):
             require(getattr(self, name) >= 1, f"config field {name!r} must be at least 1, got {getattr(self, name)}")
         require(self.start_train >= 0, f"start_train must be >= 0, got {self.start_train}")
         require(0.0 < self.gamma <= 1.0, f"gamma must be in (0, 1], got {self.gamma}")
@@ -396,8 +398,8 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
         batch = sample(s.buffer, k1)
         return batch, sample(s.dec_buffer, k2) if parallel else batch
 
-    def learn(dec: Learner | None, cen: Learner | None, batch: dict, dec_batch: dict,
-              h: Array) -> tuple[Learner | None, Learner | None, Array]:
+    def learn_on(dec: Learner | None, cen: Learner | None, batch: dict, dec_batch: dict,
+                 h: Array) -> tuple[Learner | None, Learner | None, Array]:
         """One gradient iteration of the method on sampled batches (spec §10.x pseudocode);
         returns the updated learners and their losses (dec, cen)."""
         loss_dec = loss_cen = jnp.zeros(())
@@ -410,6 +412,15 @@ def make_train(cfg: ValueConfig, env: MacroEnv) -> ValueBased:
             best = split_joint(cen_next_argmax(cen.params, dec_batch), num_actions)  # [B, W, N]
             dec, loss_dec = dec_step(dec, dec_batch, best, h)
         return dec, cen, jnp.stack([loss_dec, loss_cen])
+
+    def learn(dec: Learner | None, cen: Learner | None, batch: dict, dec_batch: dict,
+              h: Array) -> tuple[Learner | None, Learner | None, Array]:
+        """:func:`learn_on` the batches of whole episodes cut to the shortest of ``prefix_cuts``
+        lengths that holds every sampled episode of both (same result). Trace windows are not cut:
+        a batch of them nearly always holds a full one."""
+        valid = batch["valid"] | dec_batch["valid"]
+        lengths = prefix_lengths(valid.shape[1], cfg.prefix_cuts if cfg.sample_episodes else 1)
+        return on_live_prefix(lambda b: learn_on(dec, cen, *b, h), (batch, dec_batch), valid, lengths)
 
     # --------------------------------------------------------------- init & update
     def init(key: Array) -> ValueState:

@@ -202,3 +202,26 @@ def test_resuming_a_complete_run_trains_nothing(cache, reference):
     assert json.loads(out)["already_complete"] is True
     assert json.loads(out)["final_eval_return_per_seed"] == json.loads((run / "summary.json").read_text())["final_eval_return"]
     assert {p.name: p.stat().st_mtime_ns for p in run.iterdir()} == before
+
+
+def test_a_run_written_before_a_config_field_existed_resumes_with_the_fields_value(tmp_path, capsys):
+    """A run directory whose saved config lacks a field this code added is the same run (resumed
+    with the field's value, said on stderr); a field whose value differs is another run."""
+    import dataclasses
+
+    import yaml
+
+    from macmarl import experiment
+
+    assert experiment.config_differences({"a": 1}, {"a": 1, "b": 2}) == ([], ["b"])
+    assert experiment.config_differences({"a": 1, "c": 3}, {"a": 2}) == (["a", "c"], [])
+    cfg = experiment.resolve_config("box-pushing-4x4", "mac-dec-q")
+    run = tmp_path / "run"
+    runs.create(run, cfg, [0, 1])
+    doc = yaml.safe_load((run / "config.yaml").read_text())
+    del doc["config"]["prefix_cuts"]  # as written before session 25
+    (run / "config.yaml").write_text(yaml.safe_dump(doc))
+    assert experiment._open_run_dir(run, cfg, [0, 1], resume=True) == run
+    assert "before the config field 'prefix_cuts' existed; resuming with prefix_cuts=3" in capsys.readouterr().err
+    with pytest.raises(runs.RunDirError, match="holds another run"):
+        experiment._open_run_dir(run, dataclasses.replace(cfg, lr=cfg.lr * 2), [0, 1], resume=True)

@@ -353,7 +353,7 @@ def _open_run_dir(out: Path, cfg: Any, seeds: list[int], resume: Resume, extra: 
         raise runs.RunDirError(f"{out} holds no run to resume (no config.yaml); start it without --resume")
     doc = runs.load_config(out)
     mine = to_dict(cfg)
-    differ = sorted(k for k in set(mine) | set(doc["config"]) if mine.get(k) != doc["config"].get(k))
+    differ, added = config_differences(doc["config"], mine)
     if differ or list(doc["seeds"]) != seeds:
         what = ", ".join(f"{k}: {doc['config'].get(k)!r} there, {mine.get(k)!r} here" for k in differ[:3])
         raise runs.RunDirError(f"{out} holds another run ({what or 'seeds ' + str(doc['seeds'])}); "
@@ -361,10 +361,21 @@ def _open_run_dir(out: Path, cfg: Any, seeds: list[int], resume: Resume, extra: 
     current = status.read(out)
     if current.state == status.RUNNING:
         raise runs.RunDirError(f"{out} is still being trained ({current.detail}); stop that process first")
+    for name in added:
+        print(f"warning: {out} was started before the config field {name!r} existed; resuming with "
+              f"{name}={mine[name]!r}", file=sys.stderr)
     for name, old, new in _changed_versions(doc.get("provenance", {}), runs.provenance()):
         print(f"warning: {out} was started with {name} {old}, resuming with {new}: the result may differ "
               f"from an uninterrupted run", file=sys.stderr)
     return out
+
+
+def config_differences(saved: dict, mine: dict) -> tuple[list[str], list[str]]:
+    """(the fields whose values differ between a run's saved config and ``mine``, the fields of
+    ``mine`` the saved one lacks). A run written before a field existed is the same run, resumed
+    with that field's value in ``mine`` (its default, when ``mine`` was built from the run)."""
+    added = sorted(k for k in mine if k not in saved)
+    return sorted(k for k in saved if mine.get(k) != saved[k]), added
 
 
 def _changed_versions(then: dict, now: dict) -> list[tuple[str, Any, Any]]:
@@ -473,7 +484,9 @@ class _Run:
         for path in found:
             try:
                 meta, trees = checkpoints.load(path, templates, convert={"state": jax.device_put})
-                if meta.get("seeds") != self.seeds or meta.get("config") != to_dict(self.cfg):
+                saved = meta.get("config")
+                if meta.get("seeds") != self.seeds or not isinstance(saved, dict) \
+                        or config_differences(saved, to_dict(self.cfg))[0]:
                     raise checkpoints.CheckpointMismatch(f"{path} belongs to another run (other seeds or config)")
             except checkpoints.CheckpointMismatch:
                 raise

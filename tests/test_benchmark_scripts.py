@@ -48,3 +48,20 @@ def test_learn_cut_times_the_learn_step_of_both_families_on_ended_batches(worklo
         assert not np.any(np.asarray(valid)[..., live:])
         out = jax.block_until_ready(learn(*params, batch, *extra))
         assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(out))
+
+
+@pytest.mark.slow
+def test_trained_cut_times_both_sides_from_a_runs_checkpoint_and_they_play_the_same_steps(tmp_path, monkeypatch):
+    from macmarl.experiment import resolve_config, train
+
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    bench = load_script("trained_cut")
+    cfg = resolve_config("box-pushing-4x4", "mac-iaicc",
+                         overrides={"train_freq": 4, "n_envs": 4, "eval_freq": 8, "total_episodes": 16, "horizon": 24})
+    train(cfg, seeds=[0, 1], out=tmp_path / "run", progress=False, checkpoint_every=0)
+    cfg2, seeds, state, meta = bench.trained_state(tmp_path / "run")
+    assert seeds == [0, 1] and meta["episodes"] == 16 and cfg2 == cfg
+    whole, cut = bench.chunk_fn(cfg2, 2, prefix_cuts=1), bench.chunk_fn(cfg2, 2)
+    a, b = (jax.block_until_ready(f(state))[0] for f in (whole, cut))
+    assert np.array_equal(np.asarray(a.env_steps), np.asarray(b.env_steps))
+    assert np.all(np.asarray(a.env_steps) > np.asarray(state.env_steps))

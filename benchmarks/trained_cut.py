@@ -66,8 +66,8 @@ def main() -> None:
           f"{n} seeds x {args.tile}, chunk {args.chunk}")
     for f in sides.values():  # compile
         jax.block_until_ready(f(state))
-    print("| round | side | env steps (all seeds) | s | env steps/s |")
-    print("|---|---|---|---|---|")
+    print(f"| round | side | env steps (all seeds) | steps per episode (horizon {make_env(cfg).horizon}) | s | env steps/s |")
+    print("|---|---|---|---|---|---|")
     ratios = []
     for r in range(args.rounds):
         rate, steps = {}, {}
@@ -76,8 +76,10 @@ def main() -> None:
             out, _ = jax.block_until_ready(f(state))
             s = time.perf_counter() - t
             steps[name] = int(np.sum(np.asarray(out.env_steps) - np.asarray(state.env_steps)))
+            episodes = int(np.sum(np.asarray(out.episodes) - np.asarray(state.episodes)))
             rate[name] = steps[name] / s
-            print(f"| {r} | {name} | {steps[name]:,} | {s:.2f} | {rate[name]:,.0f} |", flush=True)
+            print(f"| {r} | {name} | {steps[name]:,} | {steps[name] / episodes:.1f} | {s:.2f} | {rate[name]:,.0f} |",
+                  flush=True)
         if len(set(steps.values())) != 1:
             print(f"warning: the sides played different numbers of env steps {steps}")
         whole, cut = rate.values()

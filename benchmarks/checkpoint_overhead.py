@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from macmarl import checkpoints  # noqa: E402
 from macmarl.buffers import ReplayBuffer  # noqa: E402
-from macmarl.experiment import DEFAULT_CHECKPOINT_EVERY, _params_of, algo_entry, make_env, resolve_config  # noqa: E402
+from macmarl.experiment import DEFAULT_CHECKPOINT_EVERY, _params_of, build_algo, resolve_config  # noqa: E402
 
 
 def mark_full(state):
@@ -86,7 +86,7 @@ def main() -> None:
         for case in args.cases:
             env_name, algo_name = case.split(":")
             cfg = resolve_config(env_name, algo_name)
-            algo = algo_entry(cfg.algo).load()[1](cfg, make_env(cfg))
+            algo = build_algo(cfg)
             init = jax.jit(jax.vmap(algo.init))
             for n in args.seeds:
                 keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(n))

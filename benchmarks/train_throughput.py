@@ -33,7 +33,7 @@ import numpy as np
 from macmarl.algos.ppo import PPOConfig
 from macmarl.algos.value_based import ValueConfig, hysteresis
 from macmarl.collect import collect
-from macmarl.experiment import algo_entry, make_env, resolve_config
+from macmarl.experiment import build_algo, resolve_config
 
 
 def timed(f, *args, reps: int = 1):
@@ -64,8 +64,7 @@ def pure_update_s(algo, cfg, state, keys) -> float:
 
 def measure(env_name: str, algo_name: str, n_seeds: int, chunk: int, chunks: int) -> dict:
     cfg = resolve_config(env_name, algo_name)
-    _, make_train = algo_entry(algo_name).load()
-    algo = make_train(cfg, make_env(cfg))
+    algo = build_algo(cfg)
     keys = jax.random.split(jax.random.PRNGKey(0), n_seeds)
     state = jax.jit(jax.vmap(algo.init))(keys)
     update = jax.jit(jax.vmap(lambda s: algo.update(s, chunk)), donate_argnums=0)

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from macmarl import checkpoints
-from macmarl.experiment import algo_entry, config_of_run, make_env
+from macmarl.experiment import build_algo, config_of_run, make_env
 
 
 def trained_state(run: Path) -> tuple[object, list[int], object, dict]:
@@ -36,7 +36,7 @@ def trained_state(run: Path) -> tuple[object, list[int], object, dict]:
     found = checkpoints.existing(run / "checkpoints")
     if not found:
         raise SystemExit(f"{run} has no checkpoint: train it first (macmarl train ... --out {run})")
-    algo = algo_entry(cfg.algo).load()[1](cfg, make_env(cfg))
+    algo = build_algo(cfg)
     template = jax.eval_shape(jax.vmap(algo.init), jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds)))
     meta, trees = checkpoints.load(found[0], {"state": template}, convert={"state": jax.device_put})
     return cfg, seeds, trees["state"], meta
@@ -45,7 +45,7 @@ def trained_state(run: Path) -> tuple[object, list[int], object, dict]:
 def chunk_fn(cfg: object, chunk: int, **overrides: object):
     """The compiled training chunk of ``cfg`` with ``overrides``, vmapped over seeds."""
     cfg = dataclasses.replace(cfg, **overrides)
-    algo = algo_entry(cfg.algo).load()[1](cfg, make_env(cfg))
+    algo = build_algo(cfg)
     return jax.jit(jax.vmap(lambda s: algo.update(s, chunk)))
 
 

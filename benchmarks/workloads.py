@@ -17,7 +17,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from macmarl.experiment import algo_entry, make_env, resolve_config
+from macmarl.experiment import build_algo, make_env, resolve_config
 
 WORKLOADS = ("warehouse-a:mac-iaicc", "box-pushing-6x6:mac-iaicc", "overcooked-a:mac-iaicc",
              "box-pushing-8x8:mac-dec-q")
@@ -44,7 +44,7 @@ def build(name: str, seeds: int, overrides: dict | None = None) -> Workload:
     env_name, algo_name = name.split(":")
     cfg = resolve_config(env_name, algo_name, overrides=overrides)
     env = make_env(cfg)
-    algo = algo_entry(algo_name).load()[1](cfg, env)
+    algo = build_algo(cfg, env)
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(seeds))
     state = jax.jit(jax.vmap(algo.init))(keys)
     return Workload(name, cfg, env, algo, keys, state)

@@ -247,9 +247,9 @@ def cmd_eval(args: argparse.Namespace) -> None:
 
     cfg, algo, states, seeds = restore(args.run, args.params)
     cfg_eval = dataclasses.replace(cfg, eval_episodes=args.episodes)
-    from macmarl.experiment import algo_entry, make_env
+    from macmarl.experiment import build_algo
 
-    algo = algo_entry(cfg.algo).load()[1](cfg_eval, make_env(cfg_eval))
+    algo = build_algo(cfg_eval)
     keys = jax.vmap(jax.random.PRNGKey)(jax.numpy.asarray(seeds) + 10_000)
     returns = np.asarray(jax.jit(jax.vmap(algo.evaluate))(states, keys))
     result = {"run": args.run, "params": args.params, "episodes": args.episodes, "seeds": seeds,

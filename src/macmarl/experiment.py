@@ -130,6 +130,12 @@ def make_env(cfg: Any) -> MacroEnv:
     return LastActionObs(env) if getattr(cfg, "obs_last_action", False) else env
 
 
+def build_algo(cfg: Any, env: MacroEnv | None = None) -> Any:
+    """The algorithm object of ``cfg`` (``init`` / ``update`` / ``evaluate``) on ``env``, by default
+    the env ``cfg`` names."""
+    return algo_entry(cfg.algo).load()[1](cfg, make_env(cfg) if env is None else env)
+
+
 # ------------------------------------------------------------------------------- the run
 @dataclass
 class RunResult:
@@ -180,7 +186,7 @@ def restore(run: str | Path, which: str = "final") -> tuple[Any, Any, Any, list[
         params = runs.load_params(Path(run) / "params_best.msgpack")
     raw = doc["config"]
     cfg = resolve_config(raw["env"], raw["algo"], overrides={k: v for k, v in raw.items() if v is not None})
-    algo = algo_entry(cfg.algo).load()[1](cfg, make_env(cfg))
+    algo = build_algo(cfg)
     seeds = list(doc["seeds"])
     states = jax.vmap(algo.init)(jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds)))
     try:
@@ -263,7 +269,7 @@ def train(
         raise ConfigError("resuming and logging need a run directory: pass out=...")
     metric_loggers.require(loggers)
     env = make_env(cfg)
-    algo = algo_entry(cfg.algo).load()[1](cfg, env)
+    algo = build_algo(cfg, env)
     out_dir = _open_run_dir(Path(out), cfg, seeds, resume) if out is not None else None
     if out_dir is not None and status.read(out_dir).state == status.COMPLETE:
         return _load_result(out_dir, cfg, seeds)

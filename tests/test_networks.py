@@ -100,3 +100,41 @@ def test_a_batch_with_one_parameter_set_equals_the_reference_per_sequence():
     g_new = grad(lambda *a: recurrent_scan_batch(NET, *a))(two, xs, h0)
     g_ref = grad(ref_scan)(two, xs, h0)
     jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5), g_new, g_ref)
+
+
+def test_next_values_from_the_following_update_equal_the_reference_where_a_macro_action_can_end():
+    """With ``last``, on whole episodes (``xs[t + 1] = xs_next[t]``, of different lengths, the
+    first step updating), ``ys_next`` equals the dense reference at every step followed by an
+    update and at ``last``, values and gradients; the other outputs are unchanged."""
+    T = 3 * SCAN_CHUNK + 3
+    params, obs, us, _ = _data((4, T + 1), 5, 0.3)
+    lengths = jnp.asarray([1, 5, 2 * SCAN_CHUNK, T])
+    real = jnp.arange(T) < lengths[:, None]
+    xs, xn = obs[:, :T], obs[:, 1:]
+    us = (us[:, :T] | (jnp.arange(T) == 0)) & real
+    last = lengths - 1
+    followed = jnp.concatenate([us[:, 1:], jnp.zeros((4, 1), bool)], axis=1)
+    used = (followed | (jnp.arange(T) == last[:, None])) & real
+    assert bool(jnp.any(used & ~followed)) and bool(jnp.any(real & ~used))  # both kinds of step occur
+    ref_scan = jax.vmap(dense_scan, in_axes=(None, 0, 0, 0))
+    new = jax.jit(lambda *a: recurrent_scan_batch(NET, *a, last=last))(params, xs, us, xn)
+    ref = ref_scan(params, xs, us, xn)
+    np.testing.assert_allclose(new[0], ref[0], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(new[2], ref[2], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(jnp.where(used[..., None], new[1], 0.0), jnp.where(used[..., None], ref[1], 0.0),
+                               rtol=1e-5, atol=1e-6)
+
+    def loss(scan):
+        def f(params, xs, xn):
+            ys, yn, _ = scan(params, xs, us, xn)
+            return jnp.sum(jnp.sin(ys)) + jnp.sum(jnp.where(used[..., None], yn, 0.0) ** 2)
+        return f
+
+    g_new = jax.jit(jax.grad(loss(lambda *a: recurrent_scan_batch(NET, *a, last=last)), argnums=(0, 1, 2)))(params, xs, xn)
+    g_ref = jax.jit(jax.grad(loss(ref_scan), argnums=(0, 1, 2)))(params, xs, xn)
+    # The input gradients differ in where they land (the next value of step t reads xs[t + 1], not
+    # xs_next[t]); on whole episodes both are the same observation, so compare their sum.
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5), g_new[0], g_ref[0])
+    same_obs = lambda g: jnp.concatenate([g[1], jnp.zeros((4, 1, IN))], axis=1) + jnp.concatenate(  # noqa: E731
+        [jnp.zeros((4, 1, IN)), g[2]], axis=1)
+    np.testing.assert_allclose(same_obs(g_new), same_obs(g_ref), rtol=1e-4, atol=1e-5)

@@ -222,20 +222,13 @@ def _pack(xs: Array, us: Array, size: int) -> tuple[Array, Array]:
 
 
 def recurrent_scan_batch(
-    net: RecurrentNet, params: Params, xs: Array, us: Array, xs_next: Array, h0: Array | None = None,
-    last: Array | None = None,
+    net: RecurrentNet, params: Params, xs: Array, us: Array, xs_next: Array, h0: Array | None = None
 ) -> tuple[Array, Array, Array]:
     """Learning-time pass over a batch of sequences ``[B, T, in]`` with update masks ``us [B, T]``
     and one parameter set.
 
     Returns ``(ys [B, T, out], ys_next [B, T, out], hs [B, T, G])`` where ``ys[t] = head(h[t])`` and
     ``ys_next[t] = head(cell(h[t], enc(xs_next[t])))``, the value of the next history.
-
-    With ``last [B]`` (each sequence's last real step) the caller promises that ``xs[t + 1]`` is
-    ``xs_next[t]`` before it; ``ys_next`` is then computed only where it is needed at a macro-action
-    end: at the steps followed by an update it is ``ys[t + 1]`` (the same history), at ``last`` one
-    cell is run; elsewhere it holds ``ys[t + 1]``, not the next history. This saves a GRU cell at
-    every padded step.
 
     The GRU only moves at the update steps, so it runs over those alone: each sequence's inputs
     are moved to the front and the batch is stepped through together by :func:`gru_over_updates`
@@ -253,18 +246,10 @@ def recurrent_scan_batch(
     after = jnp.moveaxis(after, 2, 0).reshape(B, blocks * C, -1)
     read = lambda a, d, h: jnp.where((d > 0)[:, None], a[jnp.maximum(d - 1, 0)], h)  # noqa: E731
     hs = jax.vmap(read)(after, done, h0)
-    ys = net.apply(params, hs, method=RecurrentNet.head)
-    if last is None:
-        enc_next = net.apply(params, xs_next, method=RecurrentNet.encode)
-        h_next = net.apply(params, hs, enc_next, method=RecurrentNet.cell)
-        return ys, net.apply(params, h_next, method=RecurrentNet.head), hs
-    rows = jnp.arange(B)
-    enc_last = net.apply(params, xs_next[rows, last], method=RecurrentNet.encode)
-    y_last = net.apply(params, net.apply(params, hs[rows, last], enc_last, method=RecurrentNet.cell),
-                       method=RecurrentNet.head)  # [B, out]
-    ys_next = jnp.concatenate([ys[:, 1:], ys[:, -1:]], axis=1)
-    at_last = (jnp.arange(T) == last[:, None])[..., None]
-    return ys, jnp.where(at_last, y_last[:, None], ys_next), hs
+    enc_next = net.apply(params, xs_next, method=RecurrentNet.encode)
+    h_next = net.apply(params, hs, enc_next, method=RecurrentNet.cell)
+    return (net.apply(params, hs, method=RecurrentNet.head), net.apply(params, h_next, method=RecurrentNet.head),
+            hs)
 
 
 def recurrent_scan(

@@ -160,9 +160,7 @@ class Stream:
 
     ``x``/``x_next``: inputs before/after step t (``[C, B, T, in]``); ``update``: GRU update mask;
     ``loss``: loss mask ℓ; ``reward``/``discount``: R and g of the member's sequence; ``start``: b;
-    ``action``: the member's executed action index (m_i, or idx(m⃗) for a joint member); ``last``
-    ``[C, B]``: each episode's last real step (the inputs are whole episodes, so ``x[t + 1]`` is
-    ``x_next[t]`` before it).
+    ``action``: the member's executed action index (m_i, or idx(m⃗) for a joint member).
     """
 
     x: Array
@@ -173,7 +171,6 @@ class Stream:
     discount: Array
     start: Array
     action: Array
-    last: Array
 
 
 # ---------------------------------------------------------------------- pure building blocks
@@ -255,10 +252,8 @@ def build_stream(ep: Episode, der: trajectories.Derived, inputs: Inputs, seq: Se
     new = jnp.broadcast_to(new, (members, B, T))
     update = jax.vmap(jax.vmap(trajectories.update_mask))(new, valid)
     wide = lambda y: jnp.broadcast_to(y, (members, *y.shape[1:]))  # noqa: E731
-    last = jnp.maximum(jnp.sum(der.valid, axis=-1) - 1, 0).astype(jnp.int32)
     return Stream(x=wide(x), x_next=wide(x_next), update=update, loss=wide(loss), reward=wide(reward),
-                  discount=wide(discount), start=wide(start), action=wide(action),
-                  last=jnp.broadcast_to(last, (members, B)))
+                  discount=wide(discount), start=wide(start), action=wide(action))
 
 
 def busy_at_decision(ep: Episode, der: trajectories.Derived) -> Array:
@@ -438,17 +433,16 @@ def make_train(cfg: ActorCriticConfig, env: MacroEnv) -> ActorCritic:
         ys, yn, _ = recurrent_scan_batch(net, p, x, u, xn)
         return ys, yn
 
-    def member_values(p: Any, x: Array, u: Array, xn: Array, last: Array | None = None) -> tuple[Array, Array]:
-        """One critic's per-step values V[t] and next values V'[t], ``[B, T]``; with ``last``, V'
-        only where a macro-action can end (see :func:`recurrent_scan_batch`), all the targets read."""
+    def member_values(p: Any, x: Array, u: Array, xn: Array) -> tuple[Array, Array]:
+        """One critic's per-step values V[t] and next values V'[t], ``[B, T]``."""
         if state_critic:
             return critic_net.apply(p, x)[..., 0], critic_net.apply(p, xn)[..., 0]
-        ys, yn, _ = recurrent_scan_batch(critic_net, p, x, u, xn, last=last)
+        ys, yn = member_scan(critic_net, p, x, u, xn)
         return ys[..., 0], yn[..., 0]
 
     def critic_values(params: Any, s: Stream) -> tuple[Array, Array]:
-        """All critics' V[t] and V'[t] (V' where a macro-action can end), ``[n_critics, B, T]``."""
-        return jax.vmap(member_values)(params, s.x, s.update, s.x_next, s.last)
+        """All critics' V[t] and V'[t], ``[n_critics, B, T]``."""
+        return jax.vmap(member_values)(params, s.x, s.update, s.x_next)
 
     def actor_logits(params: Any, s: Stream) -> Array:
         """All actors' raw logits at every step, ``[n_actors, B, T, out]``."""

@@ -1,6 +1,7 @@
 # Mac-MAPPO (per-agent actor and individual centralized critic, the Mac-IAICC streams) on box-pushing-10x10: no script cell in the spec (the paper has no PPO); docs/decisions.md (macro-action PPO presets).
 # gamma, budget, epsilon schedule, batch (at least 16 episodes), net sizes and critic input are the env's Mac-IAICC preset
 # (configs/box-pushing-10x10/mac-iaicc.yaml); the PPO values are PPOConfig's defaults (MAPPO's usual values), not tuned yet.
+# Measured with these values: 0 of 20 seeds reach the big box (Mac-IAICC: 10 of the same 20); docs/results.md (10x10 and 14x14 at 20 seeds).
 gamma: 0.98
 total_episodes: 40000
 gae_lambda: 0.95

@@ -235,7 +235,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
 def cmd_info(args: argparse.Namespace) -> None:
     from macmarl.info import describe, format_text
 
-    doc = describe(args.run)
+    doc = describe(args.run, args.reference)
     print(json.dumps(doc) if args.json else format_text(doc))
 
 
@@ -465,8 +465,11 @@ def build_parser() -> argparse.ArgumentParser:
     job_args(s)
     s.set_defaults(func=cmd_reproduce)
 
-    s = sub.add_parser("info", help="what a run is: config, seeds, versions, state, progress, returns")
+    s = sub.add_parser("info", help="what a run is: config, seeds, versions, state, progress, returns, "
+                                    "seeds at 0.9 x the optimal return")
     s.add_argument("run", metavar="RUN", help="run directory written by `macmarl train`")
+    s.add_argument("--reference", type=float, default=None, metavar="R",
+                   help="return the bar is a fraction of (default: the env's optimal return)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_info)
 

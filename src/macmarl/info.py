@@ -7,15 +7,19 @@ from pathlib import Path
 from typing import Any
 
 from macmarl import checkpoints, runs, status
+from macmarl.scores import LAST, score
 
 
-def describe(run: str | Path) -> dict[str, Any]:
-    """Config, seeds, provenance, state, progress, wall time, last checkpoint and the latest
-    evaluation return of every seed, as one JSON-able document."""
+def describe(run: str | Path, reference: float | None = None) -> dict[str, Any]:
+    """Config, seeds, provenance, state, progress, wall time, last checkpoint, the latest
+    evaluation return of every seed and the run's scores against ``reference`` (default: the
+    env's optimal return, where the registry knows one), as one JSON-able document."""
     run = Path(run)
     doc = runs.load_config(run)
     current = status.read(run)
     rows = _rows(run)
+    if reference is None:
+        reference = _optimal(doc["config"])
     last = max((r["episodes"] for r in rows), default=None)
     latest = {int(r["seed"]): r["eval_return"] for r in rows if r["episodes"] == last}
     total = current.doc.get("episodes_total", doc["config"].get("total_episodes"))
@@ -36,7 +40,23 @@ def describe(run: str | Path) -> dict[str, Any]:
     }
     if current.state == status.COMPLETE and (run / "summary.json").is_file():
         out["returns"]["best_eval_return_per_seed"] = runs.read_summary(run).get("best_eval_return")
+    scores = score(rows, [int(x) for x in doc["seeds"]], reference)
+    del scores["per_seed"]  # the "returns" entry has it
+    out["scores"] = {k: list(v.values()) if isinstance(v, dict) else (None if v != v else v)  # NaN: no evaluation
+                     for k, v in scores.items()}
     return out
+
+
+def _optimal(config: dict) -> float | None:
+    """The registered env's optimal return (``None`` for an env this process does not know)."""
+    from macmarl.envs import make
+    from macmarl.envs.registry import UnknownEnvError
+
+    try:
+        env = make(config["env"], primitive=True) if config.get("primitive") else make(config["env"])
+    except (UnknownEnvError, KeyError):
+        return None
+    return env.optimal_return
 
 
 def _rows(run: Path) -> list[dict]:
@@ -95,7 +115,31 @@ def format_text(doc: dict[str, Any]) -> str:
         ("device", prov.get("device", "unknown")),
         ("sessions", str(len(doc["sessions"]))),
     ]
+    lines.extend(_score_lines(doc))
     text = [f"{k:<11} {v}" for k, v in lines]
     text.append("config")
     text.extend(f"  {k:<24} {v}" for k, v in doc["config"].items())
     return "\n".join(text)
+
+
+def _score_lines(doc: dict[str, Any]) -> list[tuple[str, str]]:
+    """The claims table's numbers: at the bar (latest / any / last evaluations), first, best."""
+    sc, seeds = doc.get("scores"), doc["seeds"]
+    if not sc or sc["episodes"] is None:
+        return []
+
+    def per_seed(values: list, fmt: str) -> str:
+        return ", ".join(f"{s}: {'--' if v is None else format(v, fmt)}" for s, v in zip(seeds, values))
+
+    n = len(seeds)
+    lines = [("mean", f"{sc['mean']:.3f} ± {sc['se']:.3f} (s.e. over seeds, latest evaluation)"),
+             ("best", per_seed(sc["best"], ".3f"))]
+    if sc["line"] is None:
+        return lines + [("bar", "no reference return: pass --reference R")]
+    at = sc["bar"] * sc["line"]
+    return lines + [
+        ("bar", f"{sc['bar']:g} × {sc['line']:.3f} = {at:.3f}: latest evaluation at it {sc['reached']} / {n}, "
+                f"any evaluation {sc['found']} / {n}"),
+        ("first", "episodes of the first evaluation at the bar: " + per_seed(sc["first_reached"], "d")),
+        (f"last {LAST}", f"of the last {LAST} evaluations at the bar: " + per_seed(sc["last_at_bar"], "d")),
+    ]

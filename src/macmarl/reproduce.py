@@ -25,9 +25,9 @@ from macmarl.experiment import DEFAULT_CHECKPOINT_EVERY
 from macmarl.figures import Figure, Method, Panel, load_figure
 from macmarl.jobs import Job
 from macmarl.runs import atomic_write
+from macmarl.scores import BAR, score
 
 SMOOTH = 10  # evaluations averaged per point, as in the paper's figures
-BAR = 0.9  # a seed reaches the reference line at >= BAR x its return (the claims table's bar)
 
 
 class ReproduceError(MacmarlError, ValueError):
@@ -134,26 +134,12 @@ def _metrics(run: Path) -> list[dict]:
 
 def _final_row(cell: Cell, rows: list[dict]) -> dict:
     """The last evaluation return of every seed of a run (NaN for seeds it has not reached) and,
-    against the panel's line, how many seeds end at >= ``BAR`` x it and when each first got there."""
-    last = max((r["episodes"] for r in rows), default=None)
-    by_seed = {int(r["seed"]): r["eval_return"] for r in rows if r["episodes"] == last}
-    per_seed = [by_seed.get(s, float("nan")) for s in cell.job.seeds]
-    values = np.asarray(per_seed, dtype=float)
-    present = values[~np.isnan(values)]
-    line = cell.panel.line
-    first: dict[int, int] = {}
-    if line is not None:
-        for r in sorted(rows, key=lambda r: r["episodes"]):
-            if r["eval_return"] >= BAR * line:
-                first.setdefault(int(r["seed"]), int(r["episodes"]))
+    against the panel's line, how many seeds end at >= ``BAR`` x it and when each first got there
+    (:func:`macmarl.scores.score`)."""
+    s = score(rows, cell.job.seeds, cell.panel.line)
     return {"env": cell.panel.env, "method": cell.method.label, "algo": cell.method.algo,
-            "primitive": cell.method.primitive, "episodes": None if last is None else int(last),
-            "episodes_total": cell.job.episodes_total,
-            "mean": float(present.mean()) if present.size else float("nan"),
-            "se": float(plots.standard_error(present)) if present.size else float("nan"),
-            "per_seed": dict(zip(cell.job.seeds, per_seed)), "line": line,
-            "reached": None if line is None or not present.size else int(np.sum(present >= BAR * line)),
-            "first_reached": {s: first.get(s) for s in cell.job.seeds}}
+            "primitive": cell.method.primitive, "episodes": s["episodes"], "episodes_total": cell.job.episodes_total,
+            **{k: s[k] for k in ("mean", "se", "per_seed", "line", "reached", "first_reached")}}
 
 
 def _first_reached(r: dict) -> str:

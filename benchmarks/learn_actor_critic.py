@@ -28,6 +28,7 @@ import numpy as np
 from macmarl.config import parse_overrides
 from macmarl.experiment import make_env, resolve_config, train
 from macmarl.runs import read_metrics
+from macmarl.scores import score
 
 # (grid size, algorithm, primitive, bar as (comparison, fraction of optimal) or None)
 RUNS = [
@@ -48,15 +49,11 @@ RUNS = [
 ]
 
 
-def bar_history(rows: list[dict], seeds: range, threshold: float) -> dict:
-    """Per seed: the first training episode whose evaluation reached ``threshold`` (None if never)
-    and how many of its last 10 evaluations did."""
-    first, last10 = [], []
-    for seed in seeds:
-        evals = sorted((r["episodes"], r["eval_return"]) for r in rows if r["seed"] == seed)
-        first.append(next((int(e) for e, v in evals if v >= threshold), None))
-        last10.append(sum(v >= threshold for _, v in evals[-10:]))
-    return {"first_episode_at_bar": first, "last10_at_bar": last10}
+def bar_history(rows: list[dict], seeds: range, optimal: float, frac: float) -> dict:
+    """Per seed: the first training episode whose evaluation reached ``frac`` x ``optimal`` (None if
+    never) and how many of its last 10 evaluations did (:func:`macmarl.scores.score`)."""
+    s = score(rows, list(seeds), optimal, bar=frac)
+    return {"first_episode_at_bar": list(s["first_reached"].values()), "last10_at_bar": list(s["last_at_bar"].values())}
 
 
 def label(size: int, algo: str, primitive: bool) -> str:
@@ -98,7 +95,7 @@ def main() -> None:
             met = ratio >= frac if op == ">=" else ratio < frac
             row.update(bar=f"{op} {frac} x optimal", seeds_meeting_bar=int(np.sum(met)))
             if op == ">=":
-                row.update(bar_history(read_metrics(run_dir), seeds, frac * optimal))
+                row.update(bar_history(read_metrics(run_dir), seeds, optimal, frac))
         print(json.dumps(row), flush=True)
         (run_dir / "result.json").write_text(json.dumps(row, indent=2))
 

@@ -180,7 +180,7 @@ def main() -> None:
                "mean": round(float(final.mean()), 3), "bar": f">= {args.bar} x optimal",
                "seeds_meeting_bar": int(np.sum(final >= args.bar * optimal)),
                "wall_s_per_seed": [round(w, 1) for _, w in results], "wall_s": round(time.perf_counter() - t0, 1),
-               **bar_history(rows, seeds, args.bar * optimal)}
+               **bar_history(rows, seeds, optimal, args.bar)}
     atomic_write(run_dir / "result.json", json.dumps(summary, indent=2))
     print(json.dumps(summary), flush=True)
 

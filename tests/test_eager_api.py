@@ -62,6 +62,10 @@ def test_make_shares_one_instance_per_arguments():
     assert make("overcooked-a") is make("overcooked-a")
     assert make("overcooked-a", primitive=True) is make("overcooked-a", primitive=True)
     assert make("overcooked-a") is not make("overcooked-a", primitive=True)
+    # options equal to the defaults name the same env as leaving them out
+    assert make("overcooked-a", primitive=False) is make("overcooked-a")
+    assert make("warehouse-a", scenario="a", primitive=False) is make("warehouse-a")
+    assert make("box-pushing-8x8", n=8) is make("box-pushing-8x8")
     assert macmarl.make("box-pushing-8x8", horizon=50).horizon == 50
 
 

@@ -22,7 +22,7 @@ class CliError(MacmarlError):
 def _make_env(name: str, primitive: bool = False) -> MacroEnv:
     from macmarl.envs import make
 
-    return make(name, primitive=True) if primitive else make(name)
+    return make(name, primitive=primitive)
 
 
 def _policy(env: MacroEnv, kind: str, seed: int) -> Policy:

@@ -20,8 +20,9 @@ def describe(run: str | Path, reference: float | None = None) -> dict[str, Any]:
     rows = _rows(run)
     if reference is None:
         reference = _optimal(doc["config"])
-    last = max((r["episodes"] for r in rows), default=None)
-    latest = {int(r["seed"]): r["eval_return"] for r in rows if r["episodes"] == last}
+    seeds = [int(x) for x in doc["seeds"]]
+    scores = score(rows, seeds, reference)
+    last, latest = scores.pop("episodes"), scores.pop("per_seed")
     total = current.doc.get("episodes_total", doc["config"].get("total_episodes"))
     out: dict[str, Any] = {
         "run": str(run),
@@ -31,19 +32,16 @@ def describe(run: str | Path, reference: float | None = None) -> dict[str, Any]:
         "seeds": doc["seeds"],
         "provenance": doc.get("provenance", {}),
         "sessions": current.doc.get("sessions", []),
-        "progress": {"episodes": None if last is None else int(last), "episodes_total": total},
+        "progress": {"episodes": last, "episodes_total": total},
         "wall_s": _wall(run, current, rows),
         "last_checkpoint": _checkpoint(run, current.doc),
-        "returns": {"at_episodes": None if last is None else int(last),
-                    "final": current.state == status.COMPLETE,
-                    "eval_return_per_seed": [latest.get(int(s)) for s in doc["seeds"]]},
+        "returns": {"at_episodes": last, "final": current.state == status.COMPLETE,
+                    "eval_return_per_seed": [None if v != v else v for v in latest.values()]},  # NaN: none yet
     }
     if current.state == status.COMPLETE and (run / "summary.json").is_file():
         out["returns"]["best_eval_return_per_seed"] = runs.read_summary(run).get("best_eval_return")
-    scores = score(rows, [int(x) for x in doc["seeds"]], reference)
-    del scores["per_seed"]  # the "returns" entry has it
-    out["scores"] = {k: list(v.values()) if isinstance(v, dict) else (None if v != v else v)  # NaN: no evaluation
-                     for k, v in scores.items()}
+    out["scores"] = {"episodes": last} | {k: list(v.values()) if isinstance(v, dict) else (None if v != v else v)
+                                          for k, v in scores.items()}
     return out
 
 
@@ -53,7 +51,7 @@ def _optimal(config: dict) -> float | None:
     from macmarl.envs.registry import UnknownEnvError
 
     try:
-        env = make(config["env"], primitive=True) if config.get("primitive") else make(config["env"])
+        env = make(config["env"], primitive=bool(config.get("primitive")))
     except (UnknownEnvError, KeyError):
         return None
     return env.optimal_return

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import inspect
 from typing import Any, Callable
 
 from macmarl.envs.core import MacroEnv
@@ -45,18 +46,30 @@ def make(name: str, **kwargs: Any) -> MacroEnv:
         raise UnknownEnvError(
             f"unknown environment {name!r}.{hint} Run `macmarl envs` to list all names."
         )
+    factory, defaults = _REGISTRY[name]
+    options = {**defaults, **kwargs}
     try:
-        key: tuple | None = (name, tuple(sorted(kwargs.items())))
+        key: tuple | None = (name, tuple(sorted(_arguments(factory, options).items())))
         hash(key)
     except TypeError:  # an unhashable option (e.g. a list): build a fresh instance
         key = None
     if key is not None and key in _BUILT:
         return _BUILT[key]
-    factory, defaults = _REGISTRY[name]
     try:
-        env = factory(**{**defaults, **kwargs})
+        env = factory(**options)
     except (TypeError, ValueError) as err:
         raise EnvOptionError(f"bad option for environment {name!r}: {err}") from None
     if key is not None:
         _BUILT[key] = env
     return env
+
+
+def _arguments(factory: Factory, options: dict[str, Any]) -> dict[str, Any]:
+    """Every argument of ``factory(**options)``, its defaults filled in, so that options equal to a
+    default (``primitive=False``) name the same env as leaving them out."""
+    try:
+        bound = inspect.signature(factory).bind(**options)
+    except TypeError:  # options the factory rejects: the call itself reports them
+        return options
+    bound.apply_defaults()
+    return dict(bound.arguments)

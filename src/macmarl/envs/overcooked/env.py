@@ -47,7 +47,6 @@ macro env's choice of moves), for rendering and for deriving primitive plans fro
 from __future__ import annotations
 
 import functools
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -748,9 +747,5 @@ def parse_primitive(plan: str) -> list[int]:
     return ["RDLUS".index(ch) for ch in plan] + [STAY]
 
 
-def _make(map_name: str, **kwargs: Any) -> Overcooked:
-    return Overcooked(map_name=map_name, **kwargs)
-
-
-register("overcooked-a", _make, map_name="A")
-register("overcooked-b", _make, map_name="B")
+register("overcooked-a", Overcooked, map_name="A")
+register("overcooked-b", Overcooked, map_name="B")

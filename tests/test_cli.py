@@ -170,3 +170,24 @@ def test_standard_error_is_sample_std_over_root_count_ignoring_gaps():
     np.testing.assert_allclose(standard_error(table, axis=0), brute, rtol=1e-12)
     assert brute[0] == pytest.approx(np.std([1, 2, 3, 6], ddof=1) / 2)
     assert float(standard_error(np.array([4.0]))) == 0.0
+
+
+class MacroOnly:
+    """A user's env factory with no ``primitive`` option (the toy env, macro-actions only)."""
+
+    def __new__(cls, horizon: int = 12):
+        from toy_env import Workers
+
+        return Workers(horizon=horizon)
+
+
+def test_macro_only_user_env_works_where_the_cli_asks_for_the_macro_variant(capsys, monkeypatch):
+    from macmarl.envs import make, registry
+
+    monkeypatch.setitem(registry._REGISTRY, "macro-only-toy", (MacroOnly, {}))
+    monkeypatch.setattr(registry, "_BUILT", {})
+    assert make("macro-only-toy", primitive=False) is make("macro-only-toy")
+    with pytest.raises(registry.EnvOptionError, match="bad option for environment 'macro-only-toy'"):
+        make("macro-only-toy", primitive=True)
+    code, out, _ = run(capsys, "rollout", "macro-only-toy", "--episodes", "4", "--json")
+    assert code == 0 and json.loads(out)["episodes"] == 4

@@ -121,9 +121,8 @@ def resolve_config(
 
 
 def make_env(cfg: Any) -> MacroEnv:
-    kwargs: dict[str, Any] = {}
-    if getattr(cfg, "primitive", False):
-        kwargs["primitive"] = True
+    """The env ``cfg`` trains on: its name, variant and horizon, wrapped as ``cfg`` asks."""
+    kwargs: dict[str, Any] = {"primitive": bool(getattr(cfg, "primitive", False))}
     if getattr(cfg, "horizon", None) is not None:
         kwargs["horizon"] = cfg.horizon
     env = make(cfg.env, **kwargs)

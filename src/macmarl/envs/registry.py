@@ -36,7 +36,8 @@ def names() -> list[str]:
 
 def make(name: str, **kwargs: Any) -> MacroEnv:
     """Build a registered environment; keyword arguments override its defaults
-    (``primitive=True`` gives the primitive-action variant of every domain).
+    (``primitive=True`` gives the primitive-action variant of every domain; ``primitive=False``
+    is accepted by every env, also one whose factory has no such option).
 
     Environments hold no mutable state, so calls with equal arguments return the same instance,
     and with it the compiled functions it keeps for eager calls (see ``MacroEnv.step``)."""
@@ -48,6 +49,8 @@ def make(name: str, **kwargs: Any) -> MacroEnv:
         )
     factory, defaults = _REGISTRY[name]
     options = {**defaults, **kwargs}
+    if options.get("primitive") is False and not _takes(factory, "primitive"):
+        del options["primitive"]  # a macro-only env (a user's, say): False asks for what it is
     try:
         key: tuple | None = (name, tuple(sorted(_arguments(factory, options).items())))
         hash(key)
@@ -62,6 +65,15 @@ def make(name: str, **kwargs: Any) -> MacroEnv:
     if key is not None:
         _BUILT[key] = env
     return env
+
+
+def _takes(factory: Factory, option: str) -> bool:
+    """Whether ``factory`` accepts the keyword ``option``."""
+    try:
+        params = inspect.signature(factory).parameters.values()
+    except (TypeError, ValueError):  # no signature to read: let the call decide
+        return True
+    return any(p.name == option or p.kind is p.VAR_KEYWORD for p in params)
 
 
 def _arguments(factory: Factory, options: dict[str, Any]) -> dict[str, Any]:

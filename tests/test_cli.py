@@ -172,19 +172,17 @@ def test_standard_error_is_sample_std_over_root_count_ignoring_gaps():
     assert float(standard_error(np.array([4.0]))) == 0.0
 
 
-class MacroOnly:
+def macro_only(horizon: int = 12):
     """A user's env factory with no ``primitive`` option (the toy env, macro-actions only)."""
+    from toy_env import Workers
 
-    def __new__(cls, horizon: int = 12):
-        from toy_env import Workers
-
-        return Workers(horizon=horizon)
+    return Workers(horizon=horizon)
 
 
 def test_macro_only_user_env_works_where_the_cli_asks_for_the_macro_variant(capsys, monkeypatch):
     from macmarl.envs import make, registry
 
-    monkeypatch.setitem(registry._REGISTRY, "macro-only-toy", (MacroOnly, {}))
+    monkeypatch.setitem(registry._REGISTRY, "macro-only-toy", (macro_only, {}))
     monkeypatch.setattr(registry, "_BUILT", {})
     assert make("macro-only-toy", primitive=False) is make("macro-only-toy")
     with pytest.raises(registry.EnvOptionError, match="bad option for environment 'macro-only-toy'"):

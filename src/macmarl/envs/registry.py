@@ -49,10 +49,11 @@ def make(name: str, **kwargs: Any) -> MacroEnv:
         )
     factory, defaults = _REGISTRY[name]
     options = {**defaults, **kwargs}
-    if options.get("primitive") is False and not _takes(factory, "primitive"):
+    sig = _signature(factory)
+    if options.get("primitive") is False and not _takes(sig, "primitive"):
         del options["primitive"]  # a macro-only env (a user's, say): False asks for what it is
     try:
-        key: tuple | None = (name, tuple(sorted(_arguments(factory, options).items())))
+        key: tuple | None = (name, tuple(sorted(_arguments(sig, options).items())))
         hash(key)
     except TypeError:  # an unhashable option (e.g. a list): build a fresh instance
         key = None
@@ -67,21 +68,28 @@ def make(name: str, **kwargs: Any) -> MacroEnv:
     return env
 
 
-def _takes(factory: Factory, option: str) -> bool:
-    """Whether ``factory`` accepts the keyword ``option``."""
+def _signature(factory: Factory) -> inspect.Signature | None:
+    """``factory``'s signature, or ``None`` where it has none to read (the call then decides)."""
     try:
-        params = inspect.signature(factory).parameters.values()
-    except (TypeError, ValueError):  # no signature to read: let the call decide
-        return True
-    return any(p.name == option or p.kind is p.VAR_KEYWORD for p in params)
+        return inspect.signature(factory)
+    except (TypeError, ValueError):
+        return None
 
 
-def _arguments(factory: Factory, options: dict[str, Any]) -> dict[str, Any]:
-    """Every argument of ``factory(**options)``, its defaults filled in, so that options equal to a
-    default (``primitive=False``) name the same env as leaving them out."""
+def _takes(sig: inspect.Signature | None, option: str) -> bool:
+    """Whether a factory of signature ``sig`` accepts the keyword ``option``."""
+    return sig is None or any(p.name == option or p.kind is p.VAR_KEYWORD for p in sig.parameters.values())
+
+
+def _arguments(sig: inspect.Signature | None, options: dict[str, Any]) -> dict[str, Any]:
+    """Every argument of a call ``factory(**options)`` (``sig`` the factory's signature), its
+    defaults filled in, so that options equal to a default (``primitive=False``) name the same env
+    as leaving them out."""
     try:
-        bound = inspect.signature(factory).bind(**options)
+        bound = sig.bind(**options) if sig is not None else None
     except TypeError:  # options the factory rejects: the call itself reports them
+        bound = None
+    if bound is None:
         return options
     bound.apply_defaults()
     return dict(bound.arguments)

@@ -285,3 +285,29 @@ def test_mappo_learns_the_toy_task():
     after = np.asarray(evaluate(trained, keys))
     assert np.all(after > before + 0.5), (before, after)
     assert np.all(np.isfinite(np.asarray(metrics["critic_loss"])))
+
+
+def test_target_kl_ends_the_update_at_the_first_minibatch_past_it():
+    """``target_kl``: the first minibatch is always taken (π_θ = π_old there, KL 0); a tiny bound
+    stops right after it, as one epoch of one minibatch does; a bound never reached changes nothing."""
+    ep = random_episodes(1, [7, 12, 3, 9], 24)
+    key = jax.random.PRNGKey(7)
+
+    def learn(**fields):
+        cfg = ppo.PPOConfig(algo="mac-mappo", train_freq=4, n_envs=4, **fields)
+        algo = ppo.make_train(cfg, Workers())
+        return run_cheap(lambda s, e, k: algo.learn(s, e, jnp.float32(0.1), jnp.float32(0.01), k),
+                         algo.init(jax.random.PRNGKey(0)), ep, key)
+
+    full, m_full = learn(epochs=4, minibatches=2)
+    never, m_never = learn(epochs=4, minibatches=2, target_kl=1e9)
+    assert float(m_full["update_steps"]) == float(m_never["update_steps"]) == 8
+    for x, y in zip(jax.tree.leaves(full), jax.tree.leaves(never)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    once, m_once = learn(epochs=4, minibatches=1, target_kl=1e-12)
+    one_epoch, _ = learn(epochs=1, minibatches=1)
+    assert float(m_once["update_steps"]) == 1
+    for x, y in zip(jax.tree.leaves((once.actor, once.critic)), jax.tree.leaves((one_epoch.actor, one_epoch.critic))):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ConfigError, match="target_kl"):
+        experiment.resolve_config("box-pushing-6x6", "mac-mappo", overrides={"target_kl": 0})

@@ -22,7 +22,9 @@ its pieces); only the update differs. Per agent ``i`` with finished macro-action
   ``−mean_ℓ min(ρ·Â, clip(ρ, 1 ± clip_eps)·Â) − w_H·mean_ℓ H(π)`` (H of the net's own π) with
   ``ρ = π_θ(m|h) / π_old(m|h)`` for each actor, and ``mean_ℓ (V[b] − Ĝ)²`` (optionally the
   clipped-value maximum) for each critic; each net steps its own optimizer (grad-norm clipping
-  per agent's net).
+  per agent's net). With ``target_kl``, the update ends early: the first minibatch on which
+  ``mean_ℓ (ρ − 1) − log ρ`` (an estimate of KL(π_old ‖ π_θ) ≥ 0, averaged over the actors) exceeds
+  it takes no step, nor does any after it (the metric ``update_steps`` counts the steps taken).
 
 The behaviour policy is the ε-mixture of :func:`actor_critic.mixture_log_probs` (ε = 0 by
 default: plain PPO); the ratio uses the same mixture, so old and new log-probabilities are of the
@@ -71,6 +73,7 @@ class PPOConfig:
     clip_eps: float = 0.2  # ratio clip of the surrogate
     epochs: int = 5  # passes over the batch per update
     minibatches: int = 1  # episode minibatches per pass; must divide train_freq
+    target_kl: float | None = None  # end the update at the first minibatch whose KL from π_old exceeds this (None: never)
     entropy_coef: float = 0.01  # w_H
     entropy_coef_end: float | None = None  # anneal w_H linearly to this over total_episodes (None: constant)
     normalize_advantages: bool = True  # Â ← (Â − mean)/std over every loss step of the batch
@@ -108,7 +111,7 @@ class PPOConfig:
         require(0.0 < self.value_norm_beta < 1.0, f"value_norm_beta must be in (0, 1), got {self.value_norm_beta}")
         for name in ("actor_lr", "critic_lr"):
             require(getattr(self, name) > 0, f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("clip_norm", "value_clip"):
+        for name in ("clip_norm", "value_clip", "target_kl"):
             v = getattr(self, name)
             require(v is None or v > 0, f"{name} must be positive or none, got {v}")
         for name in ("eps_start", "eps_end"):
@@ -299,8 +302,11 @@ def make_train(cfg: PPOConfig, env: MacroEnv) -> PPO:
         mask = d["a_s"].loss
         surr, frac = jax.vmap(lambda *x: clipped_surrogate(*x, cfg.clip_eps))(logp, d["logp_old"], d["adv"], mask)
         ent = jax.vmap(ac.masked_mean)(ent, mask)
-        kl = jax.vmap(ac.masked_mean)(d["logp_old"] - logp, mask)
-        return jnp.sum(surr - w_h * ent), (jnp.mean(surr), jnp.mean(ent), jnp.mean(frac), jnp.mean(kl))
+        log_ratio = logp - d["logp_old"]
+        kl = jax.vmap(ac.masked_mean)(-log_ratio, mask)
+        kl_stop = jax.vmap(ac.masked_mean)(jnp.expm1(log_ratio) - log_ratio, mask)
+        return jnp.sum(surr - w_h * ent), (jnp.mean(surr), jnp.mean(ent), jnp.mean(frac), jnp.mean(kl),
+                                           jnp.mean(kl_stop))
 
     def critic_objective(params: Any, d: dict, vn: ValueNorm) -> Array:
         c_s = d["c_s"]
@@ -335,17 +341,23 @@ def make_train(cfg: PPOConfig, env: MacroEnv) -> PPO:
         vn = update_norm(state.value_norm, d["ret"], d["c_s"].loss) if cfg.value_norm else state.value_norm
 
         def one(carry: tuple, idx: Array) -> tuple[tuple, tuple]:
-            actor, critic = carry
+            actor, critic, stopped = carry
             mb = minibatch(d, idx)
             a_grads, aux = jax.grad(actor_objective, has_aux=True)(actor.params, mb, eps, w_h)
             c_loss, c_grads = jax.value_and_grad(critic_objective)(critic.params, mb, vn)
-            return (step(actor_tx, actor, a_grads), step(critic_tx, critic, c_grads)), (*aux, c_loss / n_critics)
+            stepped = (step(actor_tx, actor, a_grads), step(critic_tx, critic, c_grads))
+            if cfg.target_kl is not None:
+                stopped = stopped | (aux[-1] > cfg.target_kl)
+                stepped = jax.tree.map(lambda old, new: jnp.where(stopped, old, new), (actor, critic), stepped)
+            return (*stepped, stopped), (*aux[:-1], c_loss / n_critics, ~stopped)
 
         perms = jax.vmap(lambda k: jax.random.permutation(k, B))(jax.random.split(key, cfg.epochs))
-        (actor, critic), aux = jax.lax.scan(one, (state.actor, state.critic), perms.reshape(cfg.epochs * M, B // M))
-        surr, ent, frac, kl, c_loss = aux  # [epochs * minibatches] each
+        (actor, critic, _), aux = jax.lax.scan(one, (state.actor, state.critic, jnp.zeros((), bool)),
+                                               perms.reshape(cfg.epochs * M, B // M))
+        surr, ent, frac, kl, c_loss, took = aux  # [epochs * minibatches] each
         metrics = {"actor_loss": surr[0], "entropy": ent[0], "clip_fraction": frac[-1], "approx_kl": kl[-1],
-                   "critic_loss": c_loss[0], "advantage": ac.masked_mean(jnp.abs(d["adv"]), d["a_s"].loss)}
+                   "critic_loss": c_loss[0], "advantage": ac.masked_mean(jnp.abs(d["adv"]), d["a_s"].loss),
+                   "update_steps": jnp.sum(took).astype(jnp.float32)}
         return state.replace(actor=actor, critic=critic, value_norm=vn), metrics
 
     # ---------------------------------------------------------------------- init & update

@@ -2,6 +2,7 @@
 # gamma, budget, epsilon schedule, net sizes and critic input are the env's Mac-IAICC preset (configs/box-pushing-6x6/mac-iaicc.yaml);
 # the update is PPO's (5 epochs, ratio clip 0.2) on 256 episodes per batch with one-step advantages (gae_lambda 0), raw advantages
 # and Mac-IAICC's rates: MAPPO's usual values (gae_lambda 0.95, normalized advantages, 32 episodes) lose the big box (docs/results.md, session 28).
+# entropy_coef 0.01 (session 32): 17 / 20 seeds at the bar against 14 / 20 without the bonus (docs/results.md, session 31).
 gamma: 0.98
 total_episodes: 40000
 gae_lambda: 0.0
@@ -12,7 +13,7 @@ clip_norm: 10.0
 clip_eps: 0.2
 epochs: 5
 minibatches: 1
-entropy_coef: 0.0
+entropy_coef: 0.01
 entropy_coef_end: null
 normalize_advantages: false
 value_clip: null

@@ -298,6 +298,8 @@ def make_train(cfg: PPOConfig, env: MacroEnv) -> PPO:
                          debias=w * vn.debias + (1 - w))
 
     def actor_objective(params: Any, d: dict, eps: Array, w_h: Array) -> tuple[Array, tuple]:
+        """The actors' loss (clipped surrogate less the entropy bonus), with the means reported as
+        metrics and the k3 estimate of the KL from the batch's policy that ``target_kl`` reads."""
         logp, ent = behaviour_log_probs(params, d["a_s"], eps)
         mask = d["a_s"].loss
         surr, frac = jax.vmap(lambda *x: clipped_surrogate(*x, cfg.clip_eps))(logp, d["logp_old"], d["adv"], mask)
@@ -305,8 +307,8 @@ def make_train(cfg: PPOConfig, env: MacroEnv) -> PPO:
         log_ratio = logp - d["logp_old"]
         kl = jax.vmap(ac.masked_mean)(-log_ratio, mask)
         kl_stop = jax.vmap(ac.masked_mean)(jnp.expm1(log_ratio) - log_ratio, mask)
-        return jnp.sum(surr - w_h * ent), (jnp.mean(surr), jnp.mean(ent), jnp.mean(frac), jnp.mean(kl),
-                                           jnp.mean(kl_stop))
+        report = (jnp.mean(surr), jnp.mean(ent), jnp.mean(frac), jnp.mean(kl))
+        return jnp.sum(surr - w_h * ent), (report, jnp.mean(kl_stop))
 
     def critic_objective(params: Any, d: dict, vn: ValueNorm) -> Array:
         c_s = d["c_s"]
@@ -343,13 +345,13 @@ def make_train(cfg: PPOConfig, env: MacroEnv) -> PPO:
         def one(carry: tuple, idx: Array) -> tuple[tuple, tuple]:
             actor, critic, stopped = carry
             mb = minibatch(d, idx)
-            a_grads, aux = jax.grad(actor_objective, has_aux=True)(actor.params, mb, eps, w_h)
+            a_grads, (report, kl_estimate) = jax.grad(actor_objective, has_aux=True)(actor.params, mb, eps, w_h)
             c_loss, c_grads = jax.value_and_grad(critic_objective)(critic.params, mb, vn)
             stepped = (step(actor_tx, actor, a_grads), step(critic_tx, critic, c_grads))
             if cfg.target_kl is not None:
-                stopped = stopped | (aux[-1] > cfg.target_kl)
+                stopped = stopped | (kl_estimate > cfg.target_kl)
                 stepped = jax.tree.map(lambda old, new: jnp.where(stopped, old, new), (actor, critic), stepped)
-            return (*stepped, stopped), (*aux[:-1], c_loss / n_critics, ~stopped)
+            return (*stepped, stopped), (*report, c_loss / n_critics, ~stopped)
 
         perms = jax.vmap(lambda k: jax.random.permutation(k, B))(jax.random.split(key, cfg.epochs))
         (actor, critic, _), aux = jax.lax.scan(one, (state.actor, state.critic, jnp.zeros((), bool)),

@@ -85,11 +85,11 @@ def _arguments(sig: inspect.Signature | None, options: dict[str, Any]) -> dict[s
     """Every argument of a call ``factory(**options)`` (``sig`` the factory's signature), its
     defaults filled in, so that options equal to a default (``primitive=False``) name the same env
     as leaving them out."""
+    if sig is None:
+        return options
     try:
-        bound = sig.bind(**options) if sig is not None else None
+        bound = sig.bind(**options)
     except TypeError:  # options the factory rejects: the call itself reports them
-        bound = None
-    if bound is None:
         return options
     bound.apply_defaults()
     return dict(bound.arguments)

@@ -4,9 +4,12 @@ For each env and each number of parallel envs, one jitted ``lax.scan`` over ``vm
 (finished episodes restart at once) is compiled, then timed after compilation; the eager path
 (``EagerEnv``: one jitted step per Python call, NumPy in and out, validated actions) and the
 plain-Python ``env.step`` of the README (the env's cached compiled step, no validation) are
-timed on the same env. Prints one JSON line per measurement and a Markdown table at the end.
+timed on the same env. ``--devices 1 2`` also times each batch cut into equal blocks, one
+scan per device (on a CPU, host devices side by side). Prints one JSON line per measurement and
+a Markdown table at the end.
 
     python benchmarks/env_throughput.py box-pushing-6x6 box-pushing-14x14 --batch 1 256 4096
+    python benchmarks/env_throughput.py overcooked-a --batch 4096 --devices 1 2
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import macmarl
+from macmarl import devices as seed_devices
 from macmarl.envs import make, random_actions
 from macmarl.envs.eager import EagerEnv
 
@@ -51,20 +55,25 @@ def batched_runner(env, n_envs: int, steps: int):
     return jax.jit(run)
 
 
-def measure_batched(env, n_envs: int, min_seconds: float) -> dict:
+def measure_batched(env, n_envs: int, min_seconds: float, devices: int = 1) -> dict:
+    """``n_envs`` envs in ``devices`` equal blocks, each block one scan on its own device."""
     steps = max(64, min(4096, 2_000_000 // max(n_envs, 1)))
-    run = batched_runner(env, n_envs, steps)
+    run = batched_runner(env, n_envs // devices, steps)
+    keys = jax.random.PRNGKey
+    if devices > 1:
+        run = seed_devices.over_seeds(run, devices, devices)
+        keys = lambda i: jax.random.split(jax.random.PRNGKey(i), devices)  # noqa: E731
     t = time.perf_counter()
-    run(jax.random.PRNGKey(0)).block_until_ready()
+    run(keys(0)).block_until_ready()
     compile_s = time.perf_counter() - t
     reps, elapsed = 0, 0.0
     while elapsed < min_seconds:
         t = time.perf_counter()
-        run(jax.random.PRNGKey(reps + 1)).block_until_ready()
+        run(keys(reps + 1)).block_until_ready()
         elapsed += time.perf_counter() - t
         reps += 1
-    return {"mode": "jit+vmap", "n_envs": n_envs, "steps_per_s": reps * steps * n_envs / elapsed,
-            "compile_s": compile_s}
+    return {"mode": "jit+vmap" if devices == 1 else f"jit+vmap, {devices} devices", "n_envs": n_envs,
+            "steps_per_s": reps * steps * n_envs / elapsed, "compile_s": compile_s}
 
 
 def measure_eager(env, min_seconds: float) -> dict:
@@ -107,14 +116,17 @@ def main() -> None:
     p.add_argument("--batch", type=int, nargs="+", default=[1, 256, 4096])
     p.add_argument("--seconds", type=float, default=3.0, help="minimum timed seconds per measurement")
     p.add_argument("--primitive", action="store_true")
+    p.add_argument("--devices", type=int, nargs="+", default=[1], help="device counts to cut each batch over")
     args = p.parse_args()
+    seed_devices.request_cpu_devices(max(args.devices))
     print(json.dumps({"machine": platform.processor() or platform.machine(), "jax": jax.__version__,
                       "macmarl": macmarl.__version__, "device": jax.devices()[0].device_kind}))
     rows = []
     for name in args.envs:
         env = make(name, primitive=True) if args.primitive else make(name)
         results = [measure_eager(env, args.seconds), measure_plain_step(env, args.seconds)]
-        results += [measure_batched(env, n, args.seconds) for n in args.batch]
+        results += [measure_batched(env, n, args.seconds, d) for n in args.batch for d in args.devices
+                    if n % d == 0]
         eager_rate = results[0]["steps_per_s"]
         for r in results:
             r.update(env=name, vs_eager=r["steps_per_s"] / eager_rate,

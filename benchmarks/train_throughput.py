@@ -16,7 +16,9 @@ gradient iteration inside training) / (time of one pure gradient iteration), sam
     python benchmarks/train_throughput.py --workloads warehouse-a:mac-iaicc box-pushing-8x8:mac-dec-q --jsonl rows.jsonl
 
 ``--workloads ENV:ALGO ...`` replaces ``--env``/``--algos`` (benchmarks/workloads.py lists the
-issue-15 set); ``--jsonl FILE`` appends every row as one JSON line.
+issue-15 set); ``--jsonl FILE`` appends every row as one JSON line. ``--devices 1 2`` measures
+each workload with its seeds cut over 1 and over 2 devices (``train --devices``; on a CPU, host
+devices), in this one process.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import numpy as np
 
 from macmarl.algos.ppo import PPOConfig
 from macmarl.algos.value_based import ValueConfig, hysteresis
+from macmarl import devices as seed_devices
 from macmarl.collect import collect
 from macmarl.experiment import build_algo, resolve_config
 
@@ -62,12 +65,12 @@ def pure_update_s(algo, cfg, state, keys) -> float:
     return timed(jax.jit(jax.vmap(algo.learn)), state.actor, state.critic, batch, eps, reps=30)[1]
 
 
-def measure(env_name: str, algo_name: str, n_seeds: int, chunk: int, chunks: int) -> dict:
+def measure(env_name: str, algo_name: str, n_seeds: int, chunk: int, chunks: int, devices: int = 1) -> dict:
     cfg = resolve_config(env_name, algo_name)
     algo = build_algo(cfg)
     keys = jax.random.split(jax.random.PRNGKey(0), n_seeds)
-    state = jax.jit(jax.vmap(algo.init))(keys)
-    update = jax.jit(jax.vmap(lambda s: algo.update(s, chunk)), donate_argnums=0)
+    state = seed_devices.over_seeds(algo.init, n_seeds, devices)(keys)
+    update = seed_devices.over_seeds(lambda s: algo.update(s, chunk), n_seeds, devices, donate=True)
     fill_s = 0.0
     if isinstance(cfg, ValueConfig):  # fill the replay; no training yet
         warm = jax.jit(jax.vmap(lambda s: algo.update(s, cfg.start_train // cfg.n_envs)), donate_argnums=0)
@@ -94,7 +97,7 @@ def measure(env_name: str, algo_name: str, n_seeds: int, chunk: int, chunks: int
     learn_s = pure_update_s(algo, cfg, state, keys)
     episodes_per_s = chunk * algo.iteration_episodes * n_seeds / train_s
     return {
-        "env": env_name, "algo": algo_name, "seeds": n_seeds,
+        "env": env_name, "algo": algo_name, "seeds": n_seeds, "devices": devices,
         "env_steps_per_s": steps / train_s,
         "env_steps_per_s_per_seed": steps / train_s / n_seeds,
         "episodes_per_s": episodes_per_s,
@@ -116,24 +119,28 @@ def main() -> None:
     p.add_argument("--chunks", type=int, default=3)
     p.add_argument("--workloads", nargs="+", metavar="ENV:ALGO", help="pairs to measure instead of --env/--algos")
     p.add_argument("--jsonl", help="append every row to this file as a JSON line")
+    p.add_argument("--devices", type=int, nargs="+", default=[1], help="device counts to cut the seeds over")
     args = p.parse_args()
+    seed_devices.request_cpu_devices(max(args.devices))
     header = {"jax": jax.__version__, "device": jax.devices()[0].device_kind}
     print(json.dumps(header))
     pairs = [w.split(":") for w in args.workloads] if args.workloads else [(args.env, a) for a in args.algos]
     rows = []
     for env_name, algo in pairs:
         for n in args.seeds:
-            row = measure(env_name, algo, n, args.chunk, args.chunks)
-            print(json.dumps(row), flush=True)
-            rows.append(row)
-            if args.jsonl:
-                with open(args.jsonl, "a") as f:
-                    f.write(json.dumps({**header, **row}) + "\n")
-    print("\n| env | algo | seeds | env steps/s (all seeds) | per seed | episodes/s | overhead vs pure update | "
+            for d in (d for d in args.devices if n % d == 0):  # equal blocks only
+                row = measure(env_name, algo, n, args.chunk, args.chunks, d)
+                print(json.dumps(row), flush=True)
+                rows.append(row)
+                if args.jsonl:
+                    with open(args.jsonl, "a") as f:
+                        f.write(json.dumps({**header, **row}) + "\n")
+    print("\n| env | algo | seeds | devices | env steps/s (all seeds) | per seed | episodes/s | overhead vs pure update | "
           "hours to budget | compile s | peak RSS MB |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['env']} | {r['algo']} | {r['seeds']} | {r['env_steps_per_s']:,.0f} | {r['env_steps_per_s_per_seed']:,.0f} | "
+        print(f"| {r['env']} | {r['algo']} | {r['seeds']} | {r['devices']} | {r['env_steps_per_s']:,.0f} | "
+              f"{r['env_steps_per_s_per_seed']:,.0f} | "
               f"{r['episodes_per_s']:,.1f} | {r['overhead_vs_pure_update']:.2f} | {r['budget_h']:.2f} | "
               f"{r['compile_plus_first_chunk_s']:.1f} | {r['peak_rss_mb']:,.0f} |")
 

@@ -139,6 +139,9 @@ def cmd_train(args: argparse.Namespace) -> None:
     from macmarl.config import parse_overrides
     from macmarl.experiment import config_of_run, resolve_config, train
 
+    if args.devices is not None and (args.procs or 1) > 1:
+        raise CliError("--devices works in one process; drop --procs or --devices")
+    _request_devices(args)
     if args.resume is not None:
         given = [flag for flag, value in (("ENV", args.env), ("ALGO", args.algo), ("--seeds", args.seeds),
                                           ("--seed", args.seed), ("--episodes", args.episodes),
@@ -174,7 +177,7 @@ def cmd_train(args: argparse.Namespace) -> None:
                                     progress=not args.quiet)
     else:
         result = train(cfg, seeds, out=out, progress=not args.quiet, resume=args.resume is not None,
-                       checkpoint_every=args.checkpoint_every, loggers=args.log or ())
+                       checkpoint_every=args.checkpoint_every, loggers=args.log or (), devices=args.devices)
     final = result.final_returns()
     summary = {
         "run": str(result.out), "env": cfg.env, "algo": cfg.algo, "seeds": seeds,
@@ -192,6 +195,19 @@ def cmd_train(args: argparse.Namespace) -> None:
           f"(per seed: {', '.join(f'{r:.2f}' for r in final)})"
           + (f"; optimal {optimal:.3f}" if optimal is not None else ""))
     print(f"{len(seeds)} seed(s) x {cfg.total_episodes} episodes in {result.wall_s:.1f} s; run directory {result.out}")
+
+
+def _request_devices(args: argparse.Namespace) -> None:
+    """Give JAX's CPU backend the devices ``train`` will use (``--devices``, or those the run to
+    resume was started with) before anything computes."""
+    from macmarl import devices, runs, status
+
+    n, run = args.devices, args.resume
+    if n is None and run is not None and (Path(run) / "config.yaml").exists() \
+            and status.read(Path(run)).state != status.COMPLETE:  # a complete run is only loaded
+        n = int(runs.load_config(run).get("devices", 1))
+    if n is not None:
+        devices.request_cpu_devices(n)
 
 
 def _print_outcomes(outcomes: list[Any]) -> None:
@@ -422,6 +438,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--procs", type=int, default=None, metavar="P",
                    help="train the seeds in P processes side by side (P contiguous blocks, vmapped within each), "
                         "then merge them into one run directory (default: 1)")
+    s.add_argument("--devices", type=int, default=None, metavar="D",
+                   help="cut the seeds into D equal blocks trained side by side in this process, one per "
+                        "device (on a CPU, D host devices: 2 keeps both cores of a 2-core machine busy; "
+                        "default: 1, or the count of the run to resume)")
     s.add_argument("--episodes", type=int, default=None, help="training episodes (default: the preset's)")
     s.add_argument("--config", default=None, help="a preset YAML file (default: the paper's preset for ENV and ALGO)")
     s.add_argument("--set", nargs="*", metavar="FIELD=VALUE", help="override config fields, e.g. --set lr=1e-3")

@@ -243,6 +243,7 @@ def train(
     checkpoint_every: float = DEFAULT_CHECKPOINT_EVERY,
     loggers: Sequence[str] = (),
     on_progress: Callable[[Progress], None] | None = None,
+    devices: int | None = None,
 ) -> RunResult:
     """Train ``cfg`` for every seed (vmapped) and evaluate every ``eval_freq`` episodes.
 
@@ -255,7 +256,10 @@ def train(
     uninterrupted one (same machine and versions); only ``wall_s`` differs. ``loggers`` mirrors
     the metrics rows to ``"tensorboard"`` and/or ``"wandb"`` (:mod:`macmarl.loggers`).
     ``on_progress`` receives every progress update (a :class:`Progress`) instead of ``log``.
+    ``devices`` cuts the seeds into that many equal blocks trained side by side, one per device
+    (:mod:`macmarl.devices`; default 1, or the count a resumed run was started with).
     """
+    from macmarl import devices as seed_devices
     from macmarl import loggers as metric_loggers
     from macmarl import plots, runs, status
 
@@ -269,7 +273,15 @@ def train(
     metric_loggers.require(loggers)
     env = make_env(cfg)
     algo = build_algo(cfg, env)
-    out_dir = _open_run_dir(Path(out), cfg, seeds, resume) if out is not None else None
+    recorded = _recorded_devices(Path(out)) if out is not None and resume else None
+    devices = (recorded or 1) if devices is None else devices
+    if recorded is None or status.read(Path(out)).state != status.COMPLETE:  # a complete run is only loaded
+        seed_devices.check(len(seeds), devices)
+    if recorded is not None and devices != recorded:
+        print(f"warning: {out} was trained on {recorded} device(s), resuming on {devices}: the result may differ "
+              f"from an uninterrupted run", file=sys.stderr)
+    out_dir = _open_run_dir(Path(out), cfg, seeds, resume, {"devices": devices} if devices > 1 else None) \
+        if out is not None else None
     if out_dir is not None and status.read(out_dir).state == status.COMPLETE:
         return _load_result(out_dir, cfg, seeds)
     if out_dir is not None and resume and runs.load_config(out_dir).get("blocks"):
@@ -284,9 +296,10 @@ def train(
 
     total = n_chunks * chunk * per_iter
     keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
-    init = jax.jit(jax.vmap(algo.init))
-    update = jax.jit(jax.vmap(lambda s: algo.update(s, chunk)), donate_argnums=0)  # the old state is not reused
-    run = _Run(cfg, seeds, keys, jax.jit(jax.vmap(algo.evaluate)), out_dir, n_chunks)
+    n = len(seeds)
+    init = seed_devices.over_seeds(algo.init, n, devices)
+    update = seed_devices.over_seeds(lambda s: algo.update(s, chunk), n, devices, donate=True)  # old state not reused
+    run = _Run(cfg, seeds, keys, seed_devices.over_seeds(algo.evaluate, n, devices), out_dir, n_chunks)
     run.show = _Progress(cfg, len(seeds), total, enabled=progress or on_progress is not None, log=log,
                          on_progress=on_progress)
     recorder = status.Recorder(out_dir, {"chunks": n_chunks, "episodes_total": total, "seeds": seeds}) \
@@ -344,6 +357,13 @@ def resume(run: str | Path, **options: Any) -> RunResult:
     (``train(cfg, seeds, out=run, resume=True, **options)``)."""
     cfg, seeds = config_of_run(run)
     return train(cfg, seeds, out=run, resume=True, **options)
+
+
+def _recorded_devices(out: Path) -> int | None:
+    """The device count the run in ``out`` was started with (None: no run there yet)."""
+    from macmarl import runs
+
+    return int(runs.load_config(out).get("devices", 1)) if (out / "config.yaml").exists() else None
 
 
 def _open_run_dir(out: Path, cfg: Any, seeds: list[int], resume: Resume, extra: dict | None = None) -> Path:

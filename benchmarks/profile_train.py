@@ -2,6 +2,7 @@
 
     python benchmarks/profile_train.py warehouse-a mac-iaicc --seeds 1 20
     python benchmarks/profile_train.py box-pushing-8x8 mac-dec-q --seeds 1 20 --set batch_size=32
+    python benchmarks/profile_train.py warehouse-a mac-iaicc --seeds 20 --devices 1 2
 
 The paper preset of ENV ALGO is built for each seed count; every piece of an iteration is jitted
 and vmapped over the seeds like the driver does, and timed on its own (fastest of ``--reps``
@@ -20,10 +21,17 @@ calls after a compiling one):
   (plus ``eval`` and ``host``); ``other`` is what the pieces do not explain (loop and replay-insert
   overhead, fusion differences).
 
-FLOPs are matrix-multiply FLOPs counted from the jaxpr (``workloads.dot_flops``; scans times
-their length) of one acting step and of the update, times the measured env steps and gradient
-iterations: the useful network work. ``GFLOP/s`` = those FLOPs / ``iteration`` time, printed next
-to the GEMM-in-scan rate measured in the same run (``workloads.gemm_rate``). XLA's
+FLOPs are matrix-multiply FLOPs, two ways. *Executed*: one whole driver chunk (every seed of a
+device's block vmapped, as it runs) is run once by an interpreter that adds up the products it
+passes (``workloads.executed_dot_flops``: loops count their real trips, a ``cond`` only the branch
+taken, so the learning GRU's skipped blocks count nothing), per env step, times the timed env
+steps/s; the evaluation's acting is not counted, so this is a lower bound of the work. *Counted*:
+from the jaxpr (``workloads.dot_flops``; scans times their length, every ``cond`` at its costlier
+branch) of one acting step and of the update, times the measured env steps and gradient
+iterations; it overstates the work where blocks are skipped. ``GFLOP/s`` = FLOPs / time, printed next
+to the GEMM-in-scan rate measured in the same run on the same devices (``workloads.gemm_rate``;
+``--devices 1 2`` profiles each seed count cut over 1 and over 2 devices, as ``train --devices``,
+and compares each with the GEMM rate of as many devices). XLA's
 ``cost_analysis()`` of the compiled acting step is printed as a cross-check of the counter (it
 counts loop bodies once, so it is only comparable on loop-free code).
 """
@@ -39,12 +47,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from macmarl import devices as seed_devices
 from macmarl.algos.value_based import ValueConfig, hysteresis
 from macmarl.collect import collect
 from macmarl.config import parse_overrides
 from macmarl.envs import random_actions
 
-from workloads import PROFILE_EPS, Workload, best_time, build, dot_flops, gemm_rate, profile_inputs, xla_flops
+from workloads import (PROFILE_EPS, Workload, best_time, build, dot_flops, executed_dot_flops, gemm_rate,
+                       profile_inputs, xla_flops)
 
 
 def _random_act(h, ts, key):
@@ -59,7 +69,7 @@ def _chunk(w: Workload) -> int:
 def _driver_pieces(w: Workload, state, reps: int) -> tuple[dict, Any]:
     """Whole-chunk, evaluation and host times per iteration; returns them and the state after."""
     chunk = _chunk(w)
-    update = jax.jit(jax.vmap(lambda s: w.algo.update(s, chunk)), donate_argnums=0)
+    update = w.over_seeds(lambda s: w.algo.update(s, chunk), donate=True)
     state, _ = jax.block_until_ready(update(state))  # compile + first chunk
     best = float("inf")
     for _ in range(reps):
@@ -71,7 +81,7 @@ def _driver_pieces(w: Workload, state, reps: int) -> tuple[dict, Any]:
             best = dt
             steps = np.asarray(state.env_steps).sum() - s0[0]
             grads = np.asarray(getattr(state, "updates", state.episodes)).sum() - s0[1]
-    evaluate = jax.jit(jax.vmap(w.algo.evaluate))
+    evaluate = w.over_seeds(w.algo.evaluate)
     ekeys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(w.keys)
     _, eval_s = best_time(evaluate, state, ekeys, reps=reps)
 
@@ -83,26 +93,42 @@ def _driver_pieces(w: Workload, state, reps: int) -> tuple[dict, Any]:
     for _ in range(reps):
         host()
     host_s = (time.perf_counter() - t) / reps
+    executed, counted_steps = _executed_flops(w, state, chunk)
     return {"iteration": best / chunk, "eval": eval_s / chunk, "host": host_s / chunk,
-            "env_steps": steps / chunk, "grad_iters": grads / chunk}, state
+            "env_steps": steps / chunk, "grad_iters": grads / chunk,
+            "executed_flops_per_env_step": executed / counted_steps}, state
+
+
+def _executed_flops(w: Workload, state, chunk: int) -> tuple[float, int]:
+    """Matrix-multiply FLOPs one driver chunk from ``state`` executes (``workloads.executed_dot_flops``,
+    each device's block of seeds vmapped as it runs there), and the env steps it takes."""
+    per_block = w.seeds // w.devices
+    update = jax.vmap(lambda s: w.algo.update(s, chunk))
+    flops, steps = 0.0, 0
+    for b in range(w.devices):
+        block = jax.tree.map(lambda x: jax.device_put(x[b * per_block:(b + 1) * per_block], jax.devices()[0]), state)
+        f, (after, _) = executed_dot_flops(update, block)
+        flops += f
+        steps += int(np.asarray(after.env_steps).sum() - np.asarray(block.env_steps).sum())
+    return flops, steps
 
 
 def profile_actor_critic(w: Workload, reps: int) -> dict:
     a, cfg = w.algo, w.cfg
     eps, keys = profile_inputs(w)
     drv, state = _driver_pieces(w, w.state, reps)
-    col = jax.jit(jax.vmap(a.collect_round))
+    col = w.over_seeds(a.collect_round)
     (batch, steps), col_s = best_time(col, state.actor.params, eps, keys, reps=reps)
     if cfg.ref_collection:
         from macmarl.algos.actor_critic import collect_first_finished
         rnd = lambda k: collect_first_finished(a.env, _random_act, a.carry0, k, cfg.n_envs, cfg.train_freq)  # noqa: E731
     else:
         rnd = lambda k: (collect(a.env, _random_act, a.carry0, k, cfg.n_envs), 0)  # noqa: E731
-    _, env_s = best_time(jax.jit(jax.vmap(rnd)), keys, reps=reps)
-    _, streams_s = best_time(jax.jit(jax.vmap(a.streams)), batch, reps=reps)
-    learn = jax.jit(jax.vmap(a.learn))
+    _, env_s = best_time(w.over_seeds(rnd), keys, reps=reps)
+    _, streams_s = best_time(w.over_seeds(a.streams), batch, reps=reps)
+    learn = w.over_seeds(a.learn)
     _, learn_s = best_time(learn, state.actor, state.critic, batch, eps, reps=reps)
-    _, copy_s = best_time(jax.jit(jax.vmap(lambda c: c.copy_target(jnp.bool_(True)))), state.critic, reps=reps)
+    _, copy_s = best_time(w.over_seeds(lambda c: c.copy_target(jnp.bool_(True))), state.critic, reps=reps)
     one = jax.tree.map(lambda x: x[0], state)
     ts = jax.tree.map(lambda x: x[0], jax.vmap(a.env.reset)(w.keys[:1])[1])
     act_flops = dot_flops(lambda p, ts: a.policy_step(p, a.carry0, ts, PROFILE_EPS), one.actor.params, ts)
@@ -117,20 +143,20 @@ def profile_actor_critic(w: Workload, reps: int) -> dict:
 
 def profile_value_based(w: Workload, reps: int) -> dict:
     a, cfg = w.algo, w.cfg
-    fill = jax.jit(jax.vmap(lambda s: a.update(s, max(cfg.start_train // cfg.n_envs, 1))), donate_argnums=0)
+    fill = w.over_seeds(lambda s: a.update(s, max(cfg.start_train // cfg.n_envs, 1)), donate=True)
     state, _ = jax.block_until_ready(fill(w.state))  # replay past start_train, no timing
     drv, state = _driver_pieces(w, state, reps)
     eps, keys = profile_inputs(w)
-    col = jax.jit(jax.vmap(lambda s, e, k: collect(a.env, a.behaviour_act(s, e), a.carry0, k, cfg.n_envs)))
+    col = w.over_seeds(lambda s, e, k: collect(a.env, a.behaviour_act(s, e), a.carry0, k, cfg.n_envs))
     _, col_s = best_time(col, state, eps, keys, reps=reps)
-    rnd = jax.jit(jax.vmap(lambda k: collect(a.env, _random_act, a.carry0, k, cfg.n_envs)))
+    rnd = w.over_seeds(lambda k: collect(a.env, _random_act, a.carry0, k, cfg.n_envs))
     _, env_s = best_time(rnd, keys, reps=reps)
-    sample = jax.jit(jax.vmap(a.sample_batches))
+    sample = w.over_seeds(a.sample_batches)
     batches, sample_s = best_time(sample, state, keys, reps=reps)
-    h = jax.vmap(lambda e: hysteresis(cfg, e))(state.episodes)
-    learn = jax.jit(jax.vmap(a.learn))
+    h = w.over_seeds(lambda e: hysteresis(cfg, e))(state.episodes)
+    learn = w.over_seeds(a.learn)
     _, learn_s = best_time(learn, state.dec, state.cen, *batches, h, reps=reps)
-    copy = jax.jit(jax.vmap(lambda l: l.copy_target(jnp.bool_(True))))
+    copy = w.over_seeds(lambda l: l.copy_target(jnp.bool_(True)))
     _, copy_s = best_time(copy, state.dec if state.dec is not None else state.cen, reps=reps)
     per_seed = drv["grad_iters"] / w.seeds  # gradient iterations per training iteration and seed
     one = jax.tree.map(lambda x: x[0], state)
@@ -148,27 +174,36 @@ def profile_value_based(w: Workload, reps: int) -> dict:
 PIECES = ("env", "acting", "batch", "learn", "targets", "eval", "host")
 
 
-def profile(name: str, seeds: int, overrides: dict, reps: int) -> dict:
-    w = build(name, seeds, overrides)
+def profile(name: str, seeds: int, overrides: dict, reps: int, devices: int = 1) -> dict:
+    w = build(name, seeds, overrides, devices)
     fn = profile_value_based if isinstance(w.cfg, ValueConfig) else profile_actor_critic
     r = fn(w, reps)
     total = r["iteration"] + r["eval"] + r["host"]
-    r.update(workload=name, seeds=seeds, total=total, other=total - sum(r[p] for p in PIECES),
+    r.update(workload=name, seeds=seeds, devices=devices, total=total, other=total - sum(r[p] for p in PIECES),
              env_steps_per_s=r["env_steps"] / total, gflops=r["flops_per_iteration"] / total / 1e9)
+    r["executed_gflops"] = r["executed_flops_per_env_step"] * r["env_steps_per_s"] / 1e9
     return r
 
 
-def table(rows: list[dict], gemm: float) -> str:
-    head = "| piece | " + " | ".join(f"{r['seeds']} seed{'s' * (r['seeds'] > 1)} ms (%)" for r in rows) + " |"
-    lines = [head, "|---|" + "---|" * len(rows)]
+def table(rows: list[dict], gemm: dict[int, float]) -> str:
+    """The pieces of every row (a seed count on a device count) in ms and % of the iteration, and
+    the achieved GFLOP/s against the GEMM-in-scan rate on the same devices (``gemm[devices]``)."""
+    def label(r: dict) -> str:
+        return f"{r['seeds']} seed{'s' * (r['seeds'] > 1)}" + (f", {r['devices']} devices" if r["devices"] > 1 else "")
+
+    lines = ["| piece | " + " | ".join(f"{label(r)} ms (%)" for r in rows) + " |", "|---|" + "---|" * len(rows)]
     for p in (*PIECES, "other"):
         lines.append(f"| {p} | " + " | ".join(f"{r[p] * 1e3:.2f} ({100 * r[p] / r['total']:.0f}%)" for r in rows) + " |")
     lines.append("| **iteration, total** | " + " | ".join(f"**{r['total'] * 1e3:.2f}**" for r in rows) + " |")
     lines.append("| env steps / iteration | " + " | ".join(f"{r['env_steps']:,.0f}" for r in rows) + " |")
     lines.append("| env steps/s | " + " | ".join(f"{r['env_steps_per_s']:,.0f}" for r in rows) + " |")
-    lines.append("| GFLOP / iteration | " + " | ".join(f"{r['flops_per_iteration'] / 1e9:.3f}" for r in rows) + " |")
-    lines.append(f"| GFLOP/s (GEMM-in-scan {gemm:.1f}) | "
-                 + " | ".join(f"{r['gflops']:.2f} ({100 * r['gflops'] / gemm:.0f}%)" for r in rows) + " |")
+    lines.append("| GEMM-in-scan GFLOP/s, same devices | " + " | ".join(f"{gemm[r['devices']]:.1f}" for r in rows) + " |")
+    lines.append("| counted GFLOP/s, every block (% of GEMM) | "
+                 + " | ".join(f"{r['gflops']:.2f} ({100 * r['gflops'] / gemm[r['devices']]:.0f}%)" for r in rows) + " |")
+    lines.append("| executed kFLOP / env step | "
+                 + " | ".join(f"{r['executed_flops_per_env_step'] / 1e3:,.0f}" for r in rows) + " |")
+    lines.append("| **executed GFLOP/s (% of GEMM)** | " + " | ".join(
+        f"**{r['executed_gflops']:.2f} ({100 * r['executed_gflops'] / gemm[r['devices']]:.0f}%)**" for r in rows) + " |")
     return "\n".join(lines)
 
 
@@ -177,23 +212,29 @@ def main() -> None:
     p.add_argument("env")
     p.add_argument("algo")
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 20])
+    p.add_argument("--devices", type=int, nargs="+", default=[1],
+                   help="device counts to cut the seeds over (train --devices; on a CPU, host devices)")
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="config overrides")
     args = p.parse_args()
+    seed_devices.request_cpu_devices(max(args.devices))
     overrides = parse_overrides(args.set) if args.set else {}
     name = f"{args.env}:{args.algo}"
-    gemm = gemm_rate()
+    before = {d: gemm_rate(devices=d) for d in args.devices}
     print(json.dumps({"jax": jax.__version__, "device": jax.devices()[0].device_kind, "workload": name,
-                      "overrides": overrides, "gemm_gflops": gemm}), flush=True)
+                      "overrides": overrides, "gemm_gflops": before}), flush=True)
     rows = []
     for n in args.seeds:
-        r = profile(name, n, overrides, args.reps)
-        print(json.dumps({k: (float(v) if isinstance(v, (np.floating, np.integer, float)) else v)
-                          for k, v in r.items()}), flush=True)
-        rows.append(r)
-    gemm_after = gemm_rate()
-    print(f"\n{name}, GEMM-in-scan {gemm:.1f} GFLOP/s before and {gemm_after:.1f} after\n")
-    print(table(rows, max(gemm, gemm_after)))
+        for d in (d for d in args.devices if n % d == 0):  # equal blocks only
+            r = profile(name, n, overrides, args.reps, d)
+            print(json.dumps({k: (float(v) if isinstance(v, (np.floating, np.integer, float)) else v)
+                              for k, v in r.items()}), flush=True)
+            rows.append(r)
+    after = {d: gemm_rate(devices=d) for d in args.devices}
+    gemm = {d: max(before[d], after[d]) for d in args.devices}
+    print(f"\n{name}, GEMM-in-scan GFLOP/s before / after, per device count: "
+          + ", ".join(f"{d}: {before[d]:.1f} / {after[d]:.1f}" for d in args.devices) + "\n")
+    print(table(rows, gemm))
 
 
 if __name__ == "__main__":

@@ -50,19 +50,22 @@ def timed(f, *args, reps: int = 1):
     return out, best
 
 
-def pure_update_s(algo, cfg, state, keys) -> float:
-    """Seconds of one pure gradient iteration of every seed (vmapped), on a fixed batch."""
+def pure_update_s(algo, cfg, state, keys, devices: int = 1) -> float:
+    """Seconds of one pure gradient iteration of every seed (vmapped, over ``devices``), on a fixed batch."""
+    def over(fn):
+        return seed_devices.over_seeds(fn, len(keys), devices)
+
     if isinstance(cfg, ValueConfig):
-        batches = jax.jit(jax.vmap(algo.sample_batches))(state, jax.vmap(lambda k: jax.random.fold_in(k, 9))(keys))
-        h = jax.vmap(lambda e: hysteresis(cfg, e))(state.episodes)
-        return timed(jax.jit(jax.vmap(algo.learn)), state.dec, state.cen, *batches, h, reps=30)[1]
+        batches = over(algo.sample_batches)(state, jax.vmap(lambda k: jax.random.fold_in(k, 9))(keys))
+        h = over(lambda e: hysteresis(cfg, e))(state.episodes)
+        return timed(over(algo.learn), state.dec, state.cen, *batches, h, reps=30)[1]
     eps = jnp.full(len(keys), 0.5)
-    batch = jax.jit(jax.vmap(lambda s, k: collect(algo.env, algo.make_act(s.actor.params, 0.5), algo.carry0, k,
-                                                  cfg.train_freq)))(state, keys)
+    batch = over(lambda s, k: collect(algo.env, algo.make_act(s.actor.params, 0.5), algo.carry0, k,
+                                      cfg.train_freq))(state, keys)
     if isinstance(cfg, PPOConfig):  # the whole PPO update: epochs x minibatches steps of every net
-        learn = jax.vmap(lambda s, b, e, k: algo.learn(s, b, e, jnp.float32(cfg.entropy_coef), k))
-        return timed(jax.jit(learn), state, batch, eps, keys, reps=30)[1]
-    return timed(jax.jit(jax.vmap(algo.learn)), state.actor, state.critic, batch, eps, reps=30)[1]
+        learn = over(lambda s, b, e, k: algo.learn(s, b, e, jnp.float32(cfg.entropy_coef), k))
+        return timed(learn, state, batch, eps, keys, reps=30)[1]
+    return timed(over(algo.learn), state.actor, state.critic, batch, eps, reps=30)[1]
 
 
 def measure(env_name: str, algo_name: str, n_seeds: int, chunk: int, chunks: int, devices: int = 1) -> dict:
@@ -73,7 +76,8 @@ def measure(env_name: str, algo_name: str, n_seeds: int, chunk: int, chunks: int
     update = seed_devices.over_seeds(lambda s: algo.update(s, chunk), n_seeds, devices, donate=True)
     fill_s = 0.0
     if isinstance(cfg, ValueConfig):  # fill the replay; no training yet
-        warm = jax.jit(jax.vmap(lambda s: algo.update(s, cfg.start_train // cfg.n_envs)), donate_argnums=0)
+        warm = seed_devices.over_seeds(lambda s: algo.update(s, cfg.start_train // cfg.n_envs), n_seeds, devices,
+                                       donate=True)
         t = time.perf_counter()
         state, _ = jax.block_until_ready(warm(state))
         fill_s = time.perf_counter() - t
@@ -94,7 +98,7 @@ def measure(env_name: str, algo_name: str, n_seeds: int, chunk: int, chunks: int
             updates = np.asarray(getattr(state, "updates", state.episodes)).sum() - upd0
     if not isinstance(cfg, ValueConfig):
         updates //= cfg.train_freq  # one update per train_freq episodes
-    learn_s = pure_update_s(algo, cfg, state, keys)
+    learn_s = pure_update_s(algo, cfg, state, keys, devices)
     episodes_per_s = chunk * algo.iteration_episodes * n_seeds / train_s
     return {
         "env": env_name, "algo": algo_name, "seeds": n_seeds, "devices": devices,

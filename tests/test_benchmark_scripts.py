@@ -6,6 +6,7 @@ import importlib.util
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -65,3 +66,28 @@ def test_trained_cut_times_both_sides_from_a_runs_checkpoint_and_they_play_the_s
     a, b = (jax.block_until_ready(f(state))[0] for f in (whole, cut))
     assert np.array_equal(np.asarray(a.env_steps), np.asarray(b.env_steps))
     assert np.all(np.asarray(a.env_steps) > np.asarray(state.env_steps))
+
+
+def test_executed_flops_count_the_trips_loops_make_and_the_branches_taken(monkeypatch):
+    import importlib
+
+    from macmarl.batching import any_in_batch
+
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    workloads = importlib.import_module("workloads")
+
+    def blocks(x, w, n):  # 10 steps, of which the first n multiply [4, 8] by [8, 8]
+        def body(c, i):
+            return jax.lax.cond(any_in_batch(i < n), lambda c: jnp.tanh(c @ w), lambda c: c, c), None
+        return jax.lax.scan(body, x, jnp.arange(10))[0].sum()
+
+    x, w, one = jnp.ones((4, 8)), jnp.full((8, 8), 0.01), 2 * 4 * 8 * 8
+    flops, out = workloads.executed_dot_flops(blocks, x, w, 3)
+    assert flops == 3 * one and out == blocks(x, w, 3)
+    assert workloads.dot_flops(blocks, x, w, 3) == 10 * one  # the static counter: every step
+    assert workloads.executed_dot_flops(jax.grad(blocks, argnums=1), x, w, 3)[0] == 3 * one * 3  # forward + 2 products back
+    # under vmap the branch runs for all 5 sequences while any needs it: up to the largest n
+    batched = jax.vmap(blocks, in_axes=(0, None, 0))
+    assert workloads.executed_dot_flops(batched, jnp.ones((5, 4, 8)), w, jnp.array([1, 2, 3, 4, 6]))[0] == 5 * 6 * one
+    trips = lambda x, w: jax.lax.fori_loop(0, 7 * (x.sum() > 0).astype(jnp.int32), lambda i, c: c @ w, x)  # noqa: E731
+    assert workloads.executed_dot_flops(trips, x, w)[0] == 7 * one

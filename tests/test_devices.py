@@ -22,7 +22,9 @@ import sys
 from macmarl import experiment
 from macmarl.cli import main
 experiment.ALGOS['fake'] = experiment.AlgoEntry('fake_algo', 'FakeConfig')
-args, d2, d1 = sys.argv[1:-2], sys.argv[-2], sys.argv[-1]
+args, api, d2, d1 = sys.argv[1:-3], *sys.argv[-3:]
+cfg = experiment.resolve_config('box-pushing-4x4', 'fake')
+experiment.train(cfg, [2, 3, 4, 5], out=api, devices=2, progress=False, checkpoint_every=0)  # no set-up call
 assert main([*args, '--devices', '2', '--out', d2]) == 0
 assert main([*args, '--out', d1]) == 0
 """
@@ -31,13 +33,15 @@ assert main([*args, '--out', d1]) == 0
 def test_two_cpu_devices_equal_one_per_seed(fake_algo, tmp_path):
     jax.devices()  # this process's backend runs with one CPU device
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
-    d2, d1 = tmp_path / "d2", tmp_path / "d1"
+    api, d2, d1 = tmp_path / "api", tmp_path / "d2", tmp_path / "d1"
     args = [a if a != "5" else "4" for a in ARGS]  # 4 seeds: 2 per device
-    done = subprocess.run([sys.executable, "-c", TWO_RUNS, *args, str(d2), str(d1)], env=env,
+    done = subprocess.run([sys.executable, "-c", TWO_RUNS, *args, str(api), str(d2), str(d1)], env=env,
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert_same_run(d2, d1)
-    assert runs.load_config(d2)["devices"] == 2 and "devices" not in runs.load_config(d1)
+    assert_same_run(api, d1)
+    assert runs.load_config(d2)["devices"] == 2 and runs.load_config(api)["devices"] == 2
+    assert "devices" not in runs.load_config(d1)
     # a complete run is loaded, not trained again, in a process with one device
     assert main(["train", "--resume", str(d2), "--quiet"]) == 0
 
@@ -47,13 +51,14 @@ def test_devices_that_do_not_fit_are_refused_before_anything_is_written(fake_alg
     cfg = resolve_config("box-pushing-4x4", "fake")
     with pytest.raises(ConfigError, match="3 seeds do not split evenly over 2 devices"):
         train(cfg, [0, 1, 2], out=tmp_path / "odd", devices=2, progress=False)
-    with pytest.raises(ConfigError, match="2 devices asked for, JAX has 1"):
+    with pytest.raises(ConfigError, match="2 devices asked for, JAX has 1 cpu"):
         train(cfg, [0, 1], out=tmp_path / "many", devices=2, progress=False)
     with pytest.raises(ConfigError, match="devices must be at least 1"):
         train(cfg, [0, 1], devices=-1, progress=False)
     assert not list(tmp_path.iterdir())
-    with pytest.raises(ConfigError, match=r"already runs with 1 device.*jax_num_cpu_devices"):
-        devices.request_cpu_devices(2)
+    devices.request_cpu_devices(2)  # too late in this process: nothing happens, prepare says so
+    with pytest.raises(ConfigError, match=r"JAX has 1 cpu device\(s\): .*request_cpu_devices\(2\)"):
+        devices.prepare(2, 2)
 
 
 def test_cli_devices_errors(fake_algo, tmp_path, capsys):
@@ -61,5 +66,8 @@ def test_cli_devices_errors(fake_algo, tmp_path, capsys):
     assert main([*ARGS, "--devices", "2", "--procs", "2", "--out", str(tmp_path / "r")]) == 2
     assert "drop --procs or --devices" in capsys.readouterr().err
     assert main([*ARGS, "--devices", "2", "--out", str(tmp_path / "r")]) == 2
-    assert "already runs with 1 device" in capsys.readouterr().err
+    assert "5 seeds do not split evenly over 2 devices" in capsys.readouterr().err
+    four = [a if a != "5" else "4" for a in ARGS]
+    assert main([*four, "--devices", "2", "--out", str(tmp_path / "r")]) == 2
+    assert "2 devices asked for, JAX has 1 cpu device(s)" in capsys.readouterr().err
     assert not Path(tmp_path / "r").exists()

@@ -141,7 +141,6 @@ def cmd_train(args: argparse.Namespace) -> None:
 
     if args.devices is not None and (args.procs or 1) > 1:
         raise CliError("--devices works in one process; drop --procs or --devices")
-    _request_devices(args)
     if args.resume is not None:
         given = [flag for flag, value in (("ENV", args.env), ("ALGO", args.algo), ("--seeds", args.seeds),
                                           ("--seed", args.seed), ("--episodes", args.episodes),
@@ -195,19 +194,6 @@ def cmd_train(args: argparse.Namespace) -> None:
           f"(per seed: {', '.join(f'{r:.2f}' for r in final)})"
           + (f"; optimal {optimal:.3f}" if optimal is not None else ""))
     print(f"{len(seeds)} seed(s) x {cfg.total_episodes} episodes in {result.wall_s:.1f} s; run directory {result.out}")
-
-
-def _request_devices(args: argparse.Namespace) -> None:
-    """Give JAX's CPU backend the devices ``train`` will use (``--devices``, or those the run to
-    resume was started with) before anything computes."""
-    from macmarl import devices, runs, status
-
-    n, run = args.devices, args.resume
-    if n is None and run is not None and (Path(run) / "config.yaml").exists() \
-            and status.read(Path(run)).state != status.COMPLETE:  # a complete run is only loaded
-        n = int(runs.load_config(run).get("devices", 1))
-    if n is not None:
-        devices.request_cpu_devices(n)
 
 
 def _print_outcomes(outcomes: list[Any]) -> None:

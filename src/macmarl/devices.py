@@ -20,16 +20,15 @@ SEEDS = "seeds"
 
 
 def request_cpu_devices(n: int) -> None:
-    """Give the CPU backend ``n`` devices; must run before JAX's first computation."""
-    if n < 1:
-        raise ConfigError(f"devices must be at least 1, got {n}")
+    """Give the CPU backend at least ``n`` devices. Effective only before JAX's first computation;
+    afterwards it does nothing (:func:`prepare` then says whether the devices are there)."""
+    _at_least_one(n)
+    if n == 1:
+        return  # every backend has one; leave a count set elsewhere (XLA_FLAGS, jax.config) alone
     try:
         jax.config.update("jax_num_cpu_devices", n)
-    except RuntimeError as err:
-        if len(jax.devices()) < n:
-            raise ConfigError(f"JAX already runs with {len(jax.devices())} device(s), {n} asked for: set "
-                              f"jax.config.update('jax_num_cpu_devices', {n}) right after `import jax`, "
-                              f"before any computation (or use `macmarl train --devices {n}`)") from err
+    except RuntimeError:  # the backend has started with its count
+        pass
 
 
 def over_seeds(fn: Callable, n_seeds: int, devices: int = 1, donate: bool = False) -> Callable:
@@ -38,22 +37,30 @@ def over_seeds(fn: Callable, n_seeds: int, devices: int = 1, donate: bool = Fals
     donate_argnums = (0,) if donate else ()
     if devices == 1:
         return jax.jit(jax.vmap(fn), donate_argnums=donate_argnums)
-    check(n_seeds, devices)
+    prepare(n_seeds, devices)
     mesh = Mesh(np.array(jax.devices()[:devices]), (SEEDS,))
     spec = PartitionSpec(SEEDS)
     blocks = jax.shard_map(jax.vmap(fn), mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
     return jax.jit(blocks, donate_argnums=donate_argnums)
 
 
-def check(n_seeds: int, devices: int) -> None:
-    """Raise a :class:`ConfigError` unless ``n_seeds`` seeds can be cut over ``devices`` devices."""
-    if devices < 1:
-        raise ConfigError(f"devices must be at least 1, got {devices}")
+def prepare(n_seeds: int, devices: int) -> None:
+    """Check that ``n_seeds`` seeds split evenly over ``devices`` devices and that JAX has them
+    (on a CPU asking for them first, :func:`request_cpu_devices`); a :class:`ConfigError` if not."""
+    _at_least_one(devices)
     if n_seeds % devices:
         raise ConfigError(f"{n_seeds} seeds do not split evenly over {devices} devices: give a multiple "
                           f"of {devices} seeds or fewer devices")
-    have = len(jax.devices())
+    request_cpu_devices(devices)
+    have, platform = len(jax.devices()), jax.devices()[0].platform
     if have < devices:
-        raise ConfigError(f"{devices} devices asked for, JAX has {have}: on a CPU call "
-                          f"macmarl.devices.request_cpu_devices({devices}) before JAX's first computation "
-                          f"(`macmarl train --devices {devices}` does)")
+        fix = (f"JAX fixes its CPU device count at its first computation: ask for them before it, with "
+               f"macmarl.devices.request_cpu_devices({devices}) right after the imports (`train(..., devices={devices})` "
+               f"and `macmarl train --devices {devices}` do it when they are the first to compute)"
+               if platform == "cpu" else f"give at most {have}")
+        raise ConfigError(f"{devices} devices asked for, JAX has {have} {platform} device(s): {fix}")
+
+
+def _at_least_one(devices: int) -> None:
+    if devices < 1:
+        raise ConfigError(f"devices must be at least 1, got {devices}")

@@ -271,23 +271,25 @@ def train(
     if out is None and (resume or loggers):
         raise ConfigError("resuming and logging need a run directory: pass out=...")
     metric_loggers.require(loggers)
-    env = make_env(cfg)
-    algo = build_algo(cfg, env)
-    recorded = _recorded_devices(Path(out)) if out is not None and resume else None
+    existing = runs.load_config(out) if out is not None and resume and (Path(out) / "config.yaml").exists() else None
+    complete = existing is not None and status.read(Path(out)).state == status.COMPLETE
+    recorded = None if existing is None else int(existing.get("devices", 1))
     devices = (recorded or 1) if devices is None else devices
-    if recorded is None or status.read(Path(out)).state != status.COMPLETE:  # a complete run is only loaded
-        seed_devices.check(len(seeds), devices)
+    if not complete:  # a complete run is only loaded
+        seed_devices.prepare(len(seeds), devices)  # before the env is built: JAX takes its devices at start
     if recorded is not None and devices != recorded:
         print(f"warning: {out} was trained on {recorded} device(s), resuming on {devices}: the result may differ "
               f"from an uninterrupted run", file=sys.stderr)
+    env = make_env(cfg)
+    algo = build_algo(cfg, env)
     out_dir = _open_run_dir(Path(out), cfg, seeds, resume, {"devices": devices} if devices > 1 else None) \
         if out is not None else None
-    if out_dir is not None and status.read(out_dir).state == status.COMPLETE:
+    if complete:
         return _load_result(out_dir, cfg, seeds)
-    if out_dir is not None and resume and runs.load_config(out_dir).get("blocks"):
+    if existing is not None and existing.get("blocks"):
         from macmarl import blocks  # a run of `train --procs`: continue it in its processes
 
-        return blocks.train_in_processes(cfg, seeds, out_dir, len(runs.load_config(out_dir)["blocks"]), resume=True,
+        return blocks.train_in_processes(cfg, seeds, out_dir, len(existing["blocks"]), resume=True,
                                          checkpoint_every=checkpoint_every, progress=progress)
     per_iter = algo.iteration_episodes
     chunk = max(cfg.eval_freq // per_iter, 1)
@@ -357,13 +359,6 @@ def resume(run: str | Path, **options: Any) -> RunResult:
     (``train(cfg, seeds, out=run, resume=True, **options)``)."""
     cfg, seeds = config_of_run(run)
     return train(cfg, seeds, out=run, resume=True, **options)
-
-
-def _recorded_devices(out: Path) -> int | None:
-    """The device count the run in ``out`` was started with (None: no run there yet)."""
-    from macmarl import runs
-
-    return int(runs.load_config(out).get("devices", 1)) if (out / "config.yaml").exists() else None
 
 
 def _open_run_dir(out: Path, cfg: Any, seeds: list[int], resume: Resume, extra: dict | None = None) -> Path:

@@ -211,14 +211,16 @@ def _count_while(p: dict, invals: list) -> tuple[list, jax.Array]:
     (cj, cjc), (bj, bjc) = _closed(p["cond_jaxpr"]), _closed(p["body_jaxpr"])
     cn, bn = p["cond_nconsts"], p["body_nconsts"]
     cc, bc, init = invals[:cn], invals[cn:cn + bn], invals[cn + bn:]
+    going = lambda c: _run_counting(cj, cjc, [*cc, *c])[0][0]  # noqa: E731  (batched under vmap: one per element)
 
     def body(carry: tuple) -> tuple:
         outs, f = _run_counting(bj, bjc, [*bc, *carry[0]])
+        pred = going(carry[0])
+        if pred.ndim:  # a vmapped loop runs while any element goes; the others keep their carry
+            outs = [jnp.where(pred.reshape(pred.shape + (1,) * (o.ndim - pred.ndim)), o, x) for o, x in zip(outs, carry[0])]
         return outs, carry[1] + f
 
-    out, acc = jax.lax.while_loop(lambda carry: _run_counting(cj, cjc, [*cc, *carry[0]])[0][0], body,
-                                  (list(init), jnp.float32(0.0)))
-    return out, acc
+    return jax.lax.while_loop(lambda carry: jnp.any(going(carry[0])), body, (list(init), jnp.float32(0.0)))
 
 
 def _count_cond(p: dict, invals: list) -> tuple[list, jax.Array]:

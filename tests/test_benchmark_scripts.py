@@ -91,3 +91,9 @@ def test_executed_flops_count_the_trips_loops_make_and_the_branches_taken(monkey
     assert workloads.executed_dot_flops(batched, jnp.ones((5, 4, 8)), w, jnp.array([1, 2, 3, 4, 6]))[0] == 5 * 6 * one
     trips = lambda x, w: jax.lax.fori_loop(0, 7 * (x.sum() > 0).astype(jnp.int32), lambda i, c: c @ w, x)  # noqa: E731
     assert workloads.executed_dot_flops(trips, x, w)[0] == 7 * one
+    # a vmapped loop with a batched predicate: trips until the last element stops, each for all
+    n_trips = lambda x, w, n: jax.lax.while_loop(lambda c: c[0] < n, lambda c: (c[0] + 1, c[1] @ w), (0, x))[1]  # noqa: E731
+    flops, out = workloads.executed_dot_flops(jax.vmap(n_trips, in_axes=(0, None, 0)), jnp.ones((3, 4, 8)), w,
+                                              jnp.array([2, 5, 1]))
+    assert flops == 3 * 5 * one
+    assert np.allclose(out, jax.vmap(n_trips, in_axes=(0, None, 0))(jnp.ones((3, 4, 8)), w, jnp.array([2, 5, 1])))

@@ -36,48 +36,34 @@ from macmarl.algos.ppo import PPOConfig
 from macmarl.algos.value_based import ValueConfig, hysteresis
 from macmarl import devices as seed_devices
 from macmarl.collect import collect
-from macmarl.experiment import build_algo, resolve_config
+
+from workloads import Workload, best_time, build
 
 
-def timed(f, *args, reps: int = 1):
-    """Fastest of ``reps`` calls after a warm-up (the minimum is the least disturbed by load)."""
-    out = jax.block_until_ready(f(*args))
-    best = float("inf")
-    for _ in range(reps):
-        t = time.perf_counter()
-        out = jax.block_until_ready(f(*args))
-        best = min(best, time.perf_counter() - t)
-    return out, best
-
-
-def pure_update_s(algo, cfg, state, keys, devices: int = 1) -> float:
-    """Seconds of one pure gradient iteration of every seed (vmapped, over ``devices``), on a fixed batch."""
-    def over(fn):
-        return seed_devices.over_seeds(fn, len(keys), devices)
-
+def pure_update_s(w: Workload, state) -> float:
+    """Seconds of one pure gradient iteration of every seed of ``w`` from ``state`` (vmapped, on its
+    devices), on a fixed batch."""
+    algo, cfg, keys, over = w.algo, w.cfg, w.keys, w.over_seeds
     if isinstance(cfg, ValueConfig):
         batches = over(algo.sample_batches)(state, jax.vmap(lambda k: jax.random.fold_in(k, 9))(keys))
         h = over(lambda e: hysteresis(cfg, e))(state.episodes)
-        return timed(over(algo.learn), state.dec, state.cen, *batches, h, reps=30)[1]
-    eps = jnp.full(len(keys), 0.5)
+        return best_time(over(algo.learn), state.dec, state.cen, *batches, h, reps=30)[1]
+    eps = jnp.full(w.seeds, 0.5)
     batch = over(lambda s, k: collect(algo.env, algo.make_act(s.actor.params, 0.5), algo.carry0, k,
                                       cfg.train_freq))(state, keys)
     if isinstance(cfg, PPOConfig):  # the whole PPO update: epochs x minibatches steps of every net
         learn = over(lambda s, b, e, k: algo.learn(s, b, e, jnp.float32(cfg.entropy_coef), k))
-        return timed(learn, state, batch, eps, keys, reps=30)[1]
-    return timed(over(algo.learn), state.actor, state.critic, batch, eps, reps=30)[1]
+        return best_time(learn, state, batch, eps, keys, reps=30)[1]
+    return best_time(over(algo.learn), state.actor, state.critic, batch, eps, reps=30)[1]
 
 
 def measure(env_name: str, algo_name: str, n_seeds: int, chunk: int, chunks: int, devices: int = 1) -> dict:
-    cfg = resolve_config(env_name, algo_name)
-    algo = build_algo(cfg)
-    keys = jax.random.split(jax.random.PRNGKey(0), n_seeds)
-    state = seed_devices.over_seeds(algo.init, n_seeds, devices)(keys)
-    update = seed_devices.over_seeds(lambda s: algo.update(s, chunk), n_seeds, devices, donate=True)
+    w = build(f"{env_name}:{algo_name}", n_seeds, devices=devices)
+    cfg, algo, state = w.cfg, w.algo, w.state
+    update = w.over_seeds(lambda s: algo.update(s, chunk), donate=True)
     fill_s = 0.0
     if isinstance(cfg, ValueConfig):  # fill the replay; no training yet
-        warm = seed_devices.over_seeds(lambda s: algo.update(s, cfg.start_train // cfg.n_envs), n_seeds, devices,
-                                       donate=True)
+        warm = w.over_seeds(lambda s: algo.update(s, cfg.start_train // cfg.n_envs), donate=True)
         t = time.perf_counter()
         state, _ = jax.block_until_ready(warm(state))
         fill_s = time.perf_counter() - t
@@ -98,7 +84,7 @@ def measure(env_name: str, algo_name: str, n_seeds: int, chunk: int, chunks: int
             updates = np.asarray(getattr(state, "updates", state.episodes)).sum() - upd0
     if not isinstance(cfg, ValueConfig):
         updates //= cfg.train_freq  # one update per train_freq episodes
-    learn_s = pure_update_s(algo, cfg, state, keys, devices)
+    learn_s = pure_update_s(w, state)
     episodes_per_s = chunk * algo.iteration_episodes * n_seeds / train_s
     return {
         "env": env_name, "algo": algo_name, "seeds": n_seeds, "devices": devices,

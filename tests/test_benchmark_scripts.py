@@ -28,11 +28,14 @@ def load_script(name: str):
     (actor_critic, actor_critic.ActorCriticConfig(algo="mac-iaicc", train_freq=2, n_envs=2)),
     (ppo, ppo.PPOConfig(algo="mac-mappo", train_freq=2, n_envs=2, epochs=1)),
 ])
-def test_train_throughput_times_the_pure_update_of_both_actor_critic_families(family, cfg):
+def test_train_throughput_times_the_pure_update_of_both_actor_critic_families(family, cfg, monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
     bench = load_script("train_throughput")
-    algo = family.make_train(cfg, make("box-pushing-6x6", horizon=5))  # short: compile time dominates
+    env = make("box-pushing-6x6", horizon=5)  # short: compile time dominates
+    algo = family.make_train(cfg, env)
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
-    seconds = bench.pure_update_s(algo, cfg, jax.vmap(algo.init)(keys), keys)
+    w = bench.Workload("box-pushing-6x6:" + cfg.algo, cfg, env, algo, keys, jax.vmap(algo.init)(keys))
+    seconds = bench.pure_update_s(w, w.state)
     assert np.isfinite(seconds) and seconds > 0
 
 

@@ -46,6 +46,38 @@ def test_two_cpu_devices_equal_one_per_seed(fake_algo, tmp_path):
     assert main(["train", "--resume", str(d2), "--quiet"]) == 0
 
 
+SWEEP_RUNS = """
+import sys
+from macmarl import experiment
+from macmarl.cli import main
+experiment.ALGOS['fake'] = experiment.AlgoEntry('fake_algo', 'FakeConfig')
+sweep, d2, d1 = sys.argv[1:]
+assert main(['sweep', sweep, '--devices', '2', '--out', d2]) == 0  # the first computation of this process
+assert main(['sweep', sweep, '--out', d1]) == 0
+"""
+
+
+def test_a_sweep_on_two_devices_equals_one_per_seed_and_checks_every_split_first(fake_algo, tmp_path, capsys):
+    jax.devices()
+    sweep = tmp_path / "tiny.yaml"
+    sweep.write_text("name: tiny\nenvs: [box-pushing-4x4]\nmethods: [{algo: fake}]\nseeds: [2, 3, 4, 5]\n"
+                     "set: {eval_freq: 10}\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    d2, d1 = tmp_path / "d2", tmp_path / "d1"
+    done = subprocess.run([sys.executable, "-c", SWEEP_RUNS, str(sweep), str(d2), str(d1)], env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    job = Path("box-pushing-4x4") / "fake"
+    assert_same_run(d2 / job, d1 / job)
+    assert runs.load_config(d2 / job)["devices"] == 2 and "devices" not in runs.load_config(d1 / job)
+    # seeds that do not split: refused, naming the job, before any job trains
+    three = tmp_path / "three.yaml"
+    three.write_text(sweep.read_text().replace("seeds: [2, 3, 4, 5]", "seeds: [2, 3, 4, 5, 6, 7, 8]\nblock: 4"))
+    assert main(["sweep", str(three), "--devices", "2", "--out", str(tmp_path / "odd")]) == 2
+    assert "job box-pushing-4x4/fake/seeds-6-8: 3 seeds do not split evenly over 2 devices" in capsys.readouterr().err
+    assert not (tmp_path / "odd").exists()
+
+
 def test_devices_that_do_not_fit_are_refused_before_anything_is_written(fake_algo, tmp_path):
     jax.devices()  # this process's backend runs with one CPU device
     cfg = resolve_config("box-pushing-4x4", "fake")

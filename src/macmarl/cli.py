@@ -211,7 +211,7 @@ def cmd_sweep(args: argparse.Namespace) -> None:
             print(f"{job.name}  seeds {list(job.seeds)}  {job.config.total_episodes} episodes  -> {job.out}")
         return
     outcomes = sweep.run(list(loaded.jobs), ray=args.ray, checkpoint_every=args.checkpoint_every,
-                         max_retries=args.max_retries)
+                         max_retries=args.max_retries, devices=args.devices)
     if args.json:
         print(json.dumps({"out": str(loaded.out), "jobs": [
             {"name": o.name, "run": str(o.out), "action": o.action, "final_eval_return_per_seed": list(o.final_returns)}
@@ -225,7 +225,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     from macmarl.reproduce import reproduce
 
     done = reproduce(args.figure, seeds=args.seeds, episodes_scale=args.episodes_scale, out=args.out, ray=args.ray,
-                     checkpoint_every=args.checkpoint_every)
+                     checkpoint_every=args.checkpoint_every, devices=args.devices)
     if args.json:
         print(json.dumps({"figure": str(done.figure), "table_md": str(done.table_md),
                           "table_csv": str(done.table_csv)}))
@@ -450,6 +450,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "Ray started here); needs pip install -e '.[ray]'")
         s.add_argument("--checkpoint-every", type=float, default=DEFAULT_CHECKPOINT_EVERY, metavar="SECONDS",
                        help=f"checkpoint each job this often (default: {DEFAULT_CHECKPOINT_EVERY:.0f})")
+        s.add_argument("--devices", type=int, default=None, metavar="D",
+                       help="cut each job's seeds into D equal blocks, one per device, as train --devices does "
+                            "(default: 1, or the count a job's run was started with)")
         s.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
     s = sub.add_parser("sweep", help="run a grid of training jobs (a sweep file), here or on a Ray cluster")

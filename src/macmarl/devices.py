@@ -44,13 +44,18 @@ def over_seeds(fn: Callable, n_seeds: int, devices: int = 1, donate: bool = Fals
     return jax.jit(blocks, donate_argnums=donate_argnums)
 
 
-def prepare(n_seeds: int, devices: int) -> None:
-    """Check that ``n_seeds`` seeds split evenly over ``devices`` devices and that JAX has them
-    (on a CPU asking for them first, :func:`request_cpu_devices`); a :class:`ConfigError` if not."""
+def check_split(n_seeds: int, devices: int) -> None:
+    """A :class:`ConfigError` unless ``devices`` ≥ 1 and ``n_seeds`` seeds split evenly over them."""
     _at_least_one(devices)
     if n_seeds % devices:
         raise ConfigError(f"{n_seeds} seeds do not split evenly over {devices} devices: give a multiple "
                           f"of {devices} seeds or fewer devices")
+
+
+def prepare(n_seeds: int, devices: int) -> None:
+    """Check that ``n_seeds`` seeds split evenly over ``devices`` devices and that JAX has them
+    (on a CPU asking for them first, :func:`request_cpu_devices`); a :class:`ConfigError` if not."""
+    check_split(n_seeds, devices)
     request_cpu_devices(devices)
     have, platform = len(jax.devices()), jax.devices()[0].platform
     if have < devices:

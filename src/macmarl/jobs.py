@@ -15,7 +15,7 @@ from typing import Any, Callable, Literal, Sequence
 
 import numpy as np
 
-from macmarl import experiment, status
+from macmarl import experiment, runs, status
 from macmarl.experiment import DEFAULT_CHECKPOINT_EVERY, AlgoEntry, Progress, algo_entry, train
 
 JobState = Literal["new", "partial", "complete"]
@@ -33,6 +33,7 @@ class Job:
     out: Path
     entry: AlgoEntry | None = None  # where the algorithm lives, for processes that lack its registration
     label: str = ""  # a display name (a figure's method label); ``name`` when empty
+    devices: int | None = None  # devices its seeds are cut over (``train --devices``); None: 1, or its run's
 
     @classmethod
     def of(cls, name: str, config: Any, seeds: Sequence[int], out: str | Path, label: str = "") -> "Job":
@@ -43,6 +44,14 @@ class Job:
     @property
     def episodes_total(self) -> int:
         return int(self.config.total_episodes)
+
+    def devices_to_use(self) -> int:
+        """The devices this job trains on: its own count, else the count its run was started with, else 1."""
+        if self.devices is not None:
+            return self.devices
+        if (self.out / "config.yaml").is_file():
+            return int(runs.load_config(self.out).get("devices", 1))
+        return 1
 
 
 @dataclass(frozen=True)
@@ -84,7 +93,8 @@ def run_job(
     register(job)
     before = job_state(job.out)
     result = train(job.config, list(job.seeds), out=job.out, progress=progress or on_progress is not None,
-                   log=log, on_progress=on_progress, resume="auto", checkpoint_every=checkpoint_every)
+                   log=log, on_progress=on_progress, resume="auto", checkpoint_every=checkpoint_every,
+                   devices=job.devices)
     action: Action = {"new": "trained", "partial": "resumed", "complete": "skipped"}[before]
     return JobOutcome(name=job.name, out=job.out, action=action,
                       final_returns=tuple(float(r) for r in np.asarray(result.final_returns())),

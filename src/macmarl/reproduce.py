@@ -93,15 +93,17 @@ def reproduce(
     ray: str | None = None,
     report: Callable[[str], None] | None = None,
     checkpoint_every: float = DEFAULT_CHECKPOINT_EVERY,
+    devices: int | None = None,
 ) -> Reproduction:
-    """Train (or skip, or resume) every run of ``figure``, then draw it and tabulate its final returns."""
+    """Train (or skip, or resume) every run of ``figure``, then draw it and tabulate its final returns.
+    ``devices`` cuts each run's seeds over that many devices (as :func:`macmarl.sweep.run`)."""
     from macmarl import sweep
 
     fig = figure if isinstance(figure, Figure) else load_figure(figure)
     out_dir = Path(out) if out is not None else default_out(fig, seeds, episodes_scale)
     fig = scaled(fig, seeds, episodes_scale)
     todo = cells(fig, out_dir)
-    sweep.run([c.job for c in todo], ray=ray, report=report, checkpoint_every=checkpoint_every)
+    sweep.run([c.job for c in todo], ray=ray, report=report, checkpoint_every=checkpoint_every, devices=devices)
     return draw(fig, todo, out_dir)
 
 

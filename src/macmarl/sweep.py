@@ -24,11 +24,12 @@ from __future__ import annotations
 
 import difflib
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from macmarl.config import load_yaml
+from macmarl import devices as seed_devices
+from macmarl.config import ConfigError, load_yaml
 from macmarl.errors import MacmarlError
 from macmarl.experiment import DEFAULT_CHECKPOINT_EVERY, Progress, algo_entry, resolve_config
 from macmarl.jobs import Job, JobOutcome, JobsProgress, run_job, run_jobs
@@ -109,10 +110,22 @@ def load_sweep(path: str | Path, out: str | Path | None = None) -> Sweep:
 
 
 def run(jobs: Sequence[Job], ray: str | None = None, report: Callable[[str], None] | None = None,
-        checkpoint_every: float = DEFAULT_CHECKPOINT_EVERY, max_retries: int = DEFAULT_RETRIES) -> list[JobOutcome]:
+        checkpoint_every: float = DEFAULT_CHECKPOINT_EVERY, max_retries: int = DEFAULT_RETRIES,
+        devices: int | None = None) -> list[JobOutcome]:
     """Run ``jobs`` here one after another, or on the Ray cluster at ``ray`` (an address, or
-    ``"local"`` for a Ray instance started in this process)."""
+    ``"local"`` for a Ray instance started in this process). ``devices`` cuts every job's seeds
+    over that many devices (``train --devices``; default: 1, or the count a job's run was started
+    with); every job's split is checked before the first one trains."""
+    if devices is not None:
+        jobs = [replace(job, devices=devices) for job in jobs]
+    counts = [job.devices_to_use() for job in jobs]
+    for job, count in zip(jobs, counts):
+        try:
+            seed_devices.check_split(len(job.seeds), count)
+        except ConfigError as e:
+            raise ConfigError(f"job {job.name}: {e}") from None
     if ray is None:
+        seed_devices.request_cpu_devices(max(counts, default=1))  # before the first job computes
         return run_jobs(jobs, report, checkpoint_every=checkpoint_every)
     return run_on_ray(jobs, ray, report, checkpoint_every=checkpoint_every, max_retries=max_retries)
 

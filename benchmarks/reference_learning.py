@@ -22,7 +22,8 @@ start at 1 (``--seed 0`` leaves a run unseeded). Every evaluation their learner 
 row of ``metrics.csv`` in a run directory shaped like ours (``config.yaml`` names the
 implementation), so ``macmarl plot OURS THEIRS`` compares the two; ``result.json`` holds the
 same summary as ``benchmarks/learn_actor_critic.py`` writes for our runs (final return per
-seed, seeds at the bar, first episode at the bar, last-10 counts).
+seed, seeds at the bar, first episode at the bar, last-10 counts). Run the same command again
+after a kill: the seeds that finished are read back (``seedN/done.json``), the others start over.
 """
 
 from __future__ import annotations
@@ -117,7 +118,13 @@ def vb_flags(cfg: Any) -> list[str]:
 
 
 def run_seed(python: str, script: Path, flags: list[str], seed: int, work: Path) -> tuple[list[tuple[int, float]], float]:
-    """Run one reference seed in its own folder; return its evaluations and wall seconds."""
+    """Run one reference seed in its own folder; return its evaluations and wall seconds. A seed
+    that finished before (its ``done.json``) is read back, not run again; an unfinished one starts
+    over (their learner cannot resume)."""
+    done = work / "done.json"
+    if done.is_file():
+        doc = json.loads(done.read_text())
+        return [(int(e), float(r)) for e, r in doc["evaluations"]], float(doc["wall_s"])
     work.mkdir(parents=True, exist_ok=True)
     log = work / "log.txt"
     cmd = [python, str(script), *flags, f"--seed={seed}", f"--run_id={seed}", "--save_dir=run"]
@@ -131,6 +138,7 @@ def run_seed(python: str, script: Path, flags: list[str], seed: int, work: Path)
     evals = [(int(float(m.group(1))), float(m.group(2))) for m in map(pattern.search, log.read_text().splitlines()) if m]
     if code != 0 or not evals:
         raise SystemExit(f"reference seed {seed} failed (exit {code}, {len(evals)} evaluations); see {log}")
+    atomic_write(done, json.dumps({"evaluations": evals, "wall_s": round(wall, 1)}))
     return evals, wall
 
 
@@ -158,13 +166,14 @@ def main() -> None:
     flags = vb_flags(cfg) if value_based else pg_flags(cfg)
     tag = "".join(f"+{k}={v}" for k, v in parse_overrides(args.set).items())
     run_dir = args.out / (args.cell.replace(":", "-") + tag + f"+seeds{args.first_seed}-{args.first_seed + args.seeds - 1}")
-    if (run_dir / "config.yaml").exists():
-        raise SystemExit(f"{run_dir} already holds a reference run; delete it or choose another --out")
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     doc = {"config": to_dict(cfg), "seeds": seeds,
            "implementation": {"name": "reference (yuchen-x/MacroMARL, PyTorch)", "script": script.name,
                               "flags": flags, "python": args.python}}
-    atomic_write(run_dir / "config.yaml", yaml.safe_dump(doc, sort_keys=False))
+    text = yaml.safe_dump(doc, sort_keys=False)
+    if (run_dir / "config.yaml").exists() and (run_dir / "config.yaml").read_text() != text:
+        raise SystemExit(f"{run_dir} holds a reference run of other settings; delete it or choose another --out")
+    atomic_write(run_dir / "config.yaml", text)  # the same settings again: finished seeds are read back
 
     t0 = time.perf_counter()
     with ThreadPoolExecutor(args.procs) as pool:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 from pathlib import Path
 
 import jax
@@ -100,3 +101,32 @@ def test_executed_flops_count_the_trips_loops_make_and_the_branches_taken(monkey
                                               jnp.array([2, 5, 1]))
     assert flops == 3 * 5 * one
     assert np.allclose(out, jax.vmap(n_trips, in_axes=(0, None, 0))(jnp.ones((3, 4, 8)), w, jnp.array([2, 5, 1])))
+
+
+def test_reference_learning_reads_back_finished_seeds_and_refuses_other_settings(tmp_path, monkeypatch, capsys):
+    bench = load_script("reference_learning")
+    calls = tmp_path / "calls"
+    fake = tmp_path / "python"  # stands in for the reference venv's python running their script
+    fake.write_text(f"#!/bin/sh\necho run >> {calls}\n"
+                    "echo '[1] Finished: 0/20 Evaluate learned policies with averaged returns 3.5 ...'\n"
+                    "echo '[1] Finished: 10/20 Evaluate learned policies with averaged returns 260.0 ...'\n")
+    fake.chmod(0o755)
+    (tmp_path / "ref" / "scripts").mkdir(parents=True)
+    (tmp_path / "ref" / "scripts" / "pg_based_main.py").write_text("")
+
+    def run(*extra):
+        monkeypatch.setattr("sys.argv", ["reference_learning", "--cell", "6x6:mac-cac", "--seeds", "2", "--procs", "1",
+                                         "--python", str(fake), "--macromarl", str(tmp_path / "ref"),
+                                         "--out", str(tmp_path / "out"), *extra])
+        bench.main()
+        return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+    first = run("--set", "total_episodes=20")
+    assert first["final_eval_return"] == [260.0, 260.0] and first["seeds_meeting_bar"] == 2
+    assert calls.read_text().count("run") == 2
+    again = run("--set", "total_episodes=20")
+    assert {k: v for k, v in again.items() if k != "wall_s"} == {k: v for k, v in first.items() if k != "wall_s"}
+    assert calls.read_text().count("run") == 2  # both seeds read back, none run again
+    (tmp_path / "out" / "6x6-mac-cac+total_episodes=20+seeds1-2" / "config.yaml").write_text("other: 1\n")
+    with pytest.raises(SystemExit, match="holds a reference run of other settings"):
+        run("--set", "total_episodes=20")

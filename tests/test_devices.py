@@ -71,9 +71,9 @@ def test_a_sweep_on_two_devices_equals_one_per_seed_and_checks_every_split_first
     assert_same_run(d2 / job, d1 / job)
     assert runs.load_config(d2 / job)["devices"] == 2 and "devices" not in runs.load_config(d1 / job)
     # seeds that do not split: refused, naming the job, before any job trains
-    three = tmp_path / "three.yaml"
-    three.write_text(sweep.read_text().replace("seeds: [2, 3, 4, 5]", "seeds: [2, 3, 4, 5, 6, 7, 8]\nblock: 4"))
-    assert main(["sweep", str(three), "--devices", "2", "--out", str(tmp_path / "odd")]) == 2
+    uneven = tmp_path / "uneven.yaml"
+    uneven.write_text(sweep.read_text().replace("seeds: [2, 3, 4, 5]", "seeds: [2, 3, 4, 5, 6, 7, 8]\nblock: 4"))
+    assert main(["sweep", str(uneven), "--devices", "2", "--out", str(tmp_path / "odd")]) == 2
     assert "job box-pushing-4x4/fake/seeds-6-8: 3 seeds do not split evenly over 2 devices" in capsys.readouterr().err
     assert not (tmp_path / "odd").exists()
 

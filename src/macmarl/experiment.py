@@ -232,6 +232,11 @@ Resume = bool | Literal["auto"]
 DEFAULT_CHECKPOINT_EVERY = 300.0  # seconds
 
 
+def recorded_devices(run_config: dict) -> int:
+    """The devices a run was started with, from its ``config.yaml`` (written only when more than 1)."""
+    return int(run_config.get("devices", 1))
+
+
 def train(
     cfg: Any,
     seeds: Sequence[int] = (0,),
@@ -273,7 +278,7 @@ def train(
     metric_loggers.require(loggers)
     existing = runs.load_config(out) if out is not None and resume and (Path(out) / "config.yaml").exists() else None
     complete = existing is not None and status.read(Path(out)).state == status.COMPLETE
-    recorded = None if existing is None else int(existing.get("devices", 1))
+    recorded = None if existing is None else recorded_devices(existing)
     devices = (recorded or 1) if devices is None else devices
     if not complete:  # a complete run is only loaded
         seed_devices.prepare(len(seeds), devices)  # before the env is built: JAX takes its devices at start

@@ -50,7 +50,7 @@ class Job:
         if self.devices is not None:
             return self.devices
         if (self.out / "config.yaml").is_file():
-            return int(runs.load_config(self.out).get("devices", 1))
+            return experiment.recorded_devices(runs.load_config(self.out))
         return 1
 
 

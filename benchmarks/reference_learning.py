@@ -117,10 +117,11 @@ def vb_flags(cfg: Any) -> list[str]:
     return flags + [flag for flag, on in switches.items() if on]
 
 
-def run_seed(python: str, script: Path, flags: list[str], seed: int, work: Path) -> tuple[list[tuple[int, float]], float]:
-    """Run one reference seed in its own folder; return its evaluations and wall seconds. A seed
-    that finished before (its ``done.json``) is read back, not run again; an unfinished one starts
-    over (their learner cannot resume)."""
+def run_seed(python: str, script: Path, flags: list[str], seed: int, work: Path,
+             env: dict[str, str]) -> tuple[list[tuple[int, float]], float]:
+    """Run one reference seed in its own folder with the process environment ``env``; return its
+    evaluations and wall seconds. A seed that finished before (its ``done.json``) is read back, not
+    run again; an unfinished one starts over (their learner cannot resume)."""
     done = work / "done.json"
     if done.is_file():
         doc = json.loads(done.read_text())
@@ -133,7 +134,7 @@ def run_seed(python: str, script: Path, flags: list[str], seed: int, work: Path)
     t0 = time.perf_counter()
     with open(log, "w") as out:
         code = subprocess.run(cmd, cwd=work, stdout=out, stderr=subprocess.STDOUT,
-                              env={**os.environ, "PYTHONUNBUFFERED": "1"}).returncode
+                              env=env).returncode
     wall = time.perf_counter() - t0
     evals = [(int(float(m.group(1))), float(m.group(2))) for m in map(pattern.search, log.read_text().splitlines()) if m]
     if code != 0 or not evals:
@@ -148,12 +149,17 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=20)
     p.add_argument("--first-seed", type=int, default=1, help="their seed 0 means unseeded, so seeds start at 1")
     p.add_argument("--procs", type=int, default=2, help="reference seeds run at once (one process each)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="CPU threads of each reference process (OMP_NUM_THREADS, MKL_NUM_THREADS); PyTorch's default "
+                        "takes every core, and two such processes on two cores ran 4x slower each than one alone")
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="overrides of our preset, both sides")
     p.add_argument("--python", default="/tmp/refvenv/bin/python", help="python of the venv holding their code")
     p.add_argument("--macromarl", type=Path, default=Path("/tmp/ref/MacroMARL"), help="their repository")
     p.add_argument("--bar", type=float, default=0.9, help="fraction of the optimal return that counts as solved")
     p.add_argument("--out", type=Path, default=Path("runs/reference"))
     args = p.parse_args()
+    if args.threads < 1:
+        raise SystemExit("--threads must be >= 1")
     if args.first_seed < 1:
         raise SystemExit("--first-seed must be >= 1: the reference treats seed 0 as 'unseeded'")
 
@@ -175,9 +181,10 @@ def main() -> None:
         raise SystemExit(f"{run_dir} holds a reference run of other settings; delete it or choose another --out")
     atomic_write(run_dir / "config.yaml", text)  # the same settings again: finished seeds are read back
 
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": str(args.threads), "MKL_NUM_THREADS": str(args.threads)}
     t0 = time.perf_counter()
     with ThreadPoolExecutor(args.procs) as pool:
-        results = list(pool.map(lambda s: run_seed(args.python, script, flags, s, run_dir / f"seed{s}"), seeds))
+        results = list(pool.map(lambda s: run_seed(args.python, script, flags, s, run_dir / f"seed{s}", env), seeds))
     rows = [{"seed": s, "episodes": e, "eval_return": r, "wall_s": round(w, 1)}
             for s, (evals, w) in zip(seeds, results) for e, r in evals]
     write_metrics(run_dir, rows)

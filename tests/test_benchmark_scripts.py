@@ -107,7 +107,7 @@ def test_reference_learning_reads_back_finished_seeds_and_refuses_other_settings
     bench = load_script("reference_learning")
     calls = tmp_path / "calls"
     fake = tmp_path / "python"  # stands in for the reference venv's python running their script
-    fake.write_text(f"#!/bin/sh\necho run >> {calls}\n"
+    fake.write_text(f"#!/bin/sh\necho run $OMP_NUM_THREADS $MKL_NUM_THREADS >> {calls}\n"
                     "echo '[1] Finished: 0/20 Evaluate learned policies with averaged returns 3.5 ...'\n"
                     "echo '[1] Finished: 10/20 Evaluate learned policies with averaged returns 260.0 ...'\n")
     fake.chmod(0o755)
@@ -123,7 +123,7 @@ def test_reference_learning_reads_back_finished_seeds_and_refuses_other_settings
 
     first = run("--set", "total_episodes=20")
     assert first["final_eval_return"] == [260.0, 260.0] and first["seeds_meeting_bar"] == 2
-    assert calls.read_text().count("run") == 2
+    assert calls.read_text().splitlines() == ["run 1 1"] * 2  # one CPU thread per reference process
     again = run("--set", "total_episodes=20")
     assert {k: v for k, v in again.items() if k != "wall_s"} == {k: v for k, v in first.items() if k != "wall_s"}
     assert calls.read_text().count("run") == 2  # both seeds read back, none run again

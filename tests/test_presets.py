@@ -18,6 +18,7 @@ from macmarl.algos.actor_critic import ActorCriticConfig
 from macmarl.algos.ppo import PPOConfig
 from macmarl.algos.value_based import ValueConfig
 from macmarl.cli import main
+from macmarl.config import ConfigError
 from macmarl.envs import make, names
 from macmarl.figures import Figure, FigureError, figure_names, figures, load_figure
 
@@ -51,10 +52,35 @@ def test_every_preset_resolves_and_names_its_source(env, name):
         assert cfg.ref_collection
 
 
-def test_only_env_folders_and_the_quickstart_hold_presets():
+def test_only_env_folders_the_quickstart_and_the_tuned_hold_presets():
     folders = {env for env, _ in experiment.presets()}
-    assert folders - set(names()) == {"quickstart"}
+    assert folders - set(names()) == {"quickstart", "tuned"}
     assert "figures" not in folders
+
+
+TUNED = sorted((experiment.CONFIG_DIR / "tuned").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", TUNED, ids=[p.stem for p in TUNED])
+def test_every_tuned_preset_is_its_shipped_preset_with_the_fields_it_lists(path):
+    listed = yaml.safe_load(path.read_text())
+    env, name = listed.pop("extends").split("/")
+    algo, primitive = split(name)
+    assert path.stem.startswith(f"{env}-{name}-")
+    tuned = experiment.resolve_config(env, algo, path, primitive=primitive)
+    shipped = experiment.resolve_config(env, algo, primitive=primitive)
+    changed = {k: getattr(tuned, k) for k in vars(shipped) if getattr(tuned, k) != getattr(shipped, k)}
+    assert changed == listed and changed
+    assert "docs/results.md" in path.read_text().split("\nextends:")[0]  # the comment names its evidence
+
+
+def test_a_tuned_preset_goes_only_with_the_pair_it_extends(tmp_path):
+    path = tmp_path / "tuned.yaml"
+    path.write_text("extends: box-pushing-6x6/mac-cac\ntrain_freq: 32\n")
+    assert experiment.resolve_config("box-pushing-6x6", "mac-cac", path).train_freq == 32
+    for env, primitive in (("box-pushing-10x10", False), ("box-pushing-6x6", True)):
+        with pytest.raises(ConfigError, match="extends the preset 'box-pushing-6x6/mac-cac', so it is for that pair"):
+            experiment.resolve_config(env, "mac-cac", path, primitive=primitive)
 
 
 # Every cell of spec §11 that has an env here (Overcooked map C is not in the paper and not
@@ -339,10 +365,11 @@ def test_presets_table_lists_envs_and_figures(capsys):
     assert main(["presets"]) == 0
     out = capsys.readouterr().out
     row = next(line for line in out.splitlines() if line.startswith("overcooked-a "))
-    assert row.split()[1:] == ["M+P", "M+P", "M", "M", "M+P", "M+P", "M", "M"]
+    assert row.split()[1:] == ["M+P", "M+P", "M", "M", "M+P", "M+P", "M", "M", "M", "M"]
     row = next(line for line in out.splitlines() if line.startswith("warehouse-c "))
-    assert row.split()[1:] == ["-"] * 4 + ["M"] * 4
-    assert "configs/quickstart/mac-cen-q.yaml" in out
+    assert row.split()[1:] == ["-"] * 4 + ["M"] * 6
+    others = out.split("Other presets (give them with --config):")[1].split("Figures of the paper")[0].split()
+    assert others == ["configs/quickstart/mac-cen-q.yaml", "configs/tuned/box-pushing-6x6-mac-cac-batch32.yaml"]
     for i in range(7, 14):
         assert f"\nfig{i} " in out
     assert "Dec-Explore" in out and "warehouse-d (100k)" in out

@@ -287,6 +287,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
 _PRESET_COLUMNS = {  # algo -> short column heading of the `macmarl presets` table
     "mac-dec-q": "Dec-Q", "mac-cen-q": "Cen-Q", "mac-dec-ddrqn": "DDRQN", "parallel-mac-dec-ddrqn": "Par-DDRQN",
     "mac-iac": "IAC", "mac-cac": "CAC", "naive-mac-iacc": "Naive", "mac-iaicc": "IAICC",
+    "mac-ippo": "IPPO", "mac-mappo": "MAPPO",
 }
 
 

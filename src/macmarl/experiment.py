@@ -99,6 +99,20 @@ def presets() -> list[tuple[str, str]]:
                   if p.parent not in (FIGURE_DIR, SWEEP_DIR))
 
 
+def load_preset(path: Path, env: str, algo: str, primitive: bool = False) -> dict[str, Any]:
+    """A preset file's values. A file that says ``extends: <env>/<name>`` (the tuned presets of
+    ``configs/tuned/``) is that shipped preset with the fields it lists changed; it only goes with
+    the pair it extends."""
+    values = load_yaml(path)
+    if "extends" not in values:
+        return values
+    base, own = values.pop("extends"), f"{env}/{preset_path(env, algo, primitive).stem}"
+    if base != own:
+        raise ConfigError(f"config file {str(path)!r} extends the preset {base!r}, so it is for that pair, not "
+                          f"{own!r}; train the pair it names with it, or leave --config out")
+    return {**load_yaml(preset_path(env, algo, primitive)), **values}
+
+
 def resolve_config(
     env: str,
     algo: str,
@@ -112,7 +126,7 @@ def resolve_config(
     values: dict[str, Any] = {}
     path = Path(config_file) if config_file else preset_path(env, algo, primitive)
     if config_file or path.is_file():
-        values.update(load_yaml(path))
+        values.update(load_preset(path, env, algo, primitive))
     values.update(overrides or {})
     values.update(env=env, algo=algo)
     if primitive:

@@ -24,6 +24,7 @@ implementation), so ``macmarl plot OURS THEIRS`` compares the two; ``result.json
 same summary as ``benchmarks/learn_actor_critic.py`` writes for our runs (final return per
 seed, seeds at the bar, first episode at the bar, last-10 counts). Run the same command again
 after a kill: the seeds that finished are read back (``seedN/done.json``), the others start over.
+``--report`` prints the summary of the seeds finished so far, from another shell while a run goes on.
 """
 
 from __future__ import annotations
@@ -117,6 +118,12 @@ def vb_flags(cfg: Any) -> list[str]:
     return flags + [flag for flag, on in switches.items() if on]
 
 
+def read_done(done: Path) -> tuple[list[tuple[int, float]], float]:
+    """A finished seed's evaluations (episode, return) and wall seconds, from its ``done.json``."""
+    doc = json.loads(done.read_text())
+    return [(int(e), float(r)) for e, r in doc["evaluations"]], float(doc["wall_s"])
+
+
 def run_seed(python: str, script: Path, flags: list[str], seed: int, work: Path,
              env: dict[str, str]) -> tuple[list[tuple[int, float]], float]:
     """Run one reference seed in its own folder with the process environment ``env``; return its
@@ -124,8 +131,7 @@ def run_seed(python: str, script: Path, flags: list[str], seed: int, work: Path,
     run again; an unfinished one starts over (their learner cannot resume)."""
     done = work / "done.json"
     if done.is_file():
-        doc = json.loads(done.read_text())
-        return [(int(e), float(r)) for e, r in doc["evaluations"]], float(doc["wall_s"])
+        return read_done(done)
     work.mkdir(parents=True, exist_ok=True)
     log = work / "log.txt"
     cmd = [python, str(script), *flags, f"--seed={seed}", f"--run_id={seed}", "--save_dir=run"]
@@ -143,6 +149,27 @@ def run_seed(python: str, script: Path, flags: list[str], seed: int, work: Path,
     return evals, wall
 
 
+def metric_rows(seeds: list[int], results: list[tuple[list[tuple[int, float]], float]]) -> list[dict]:
+    return [{"seed": s, "episodes": e, "eval_return": r, "wall_s": round(w, 1)}
+            for s, (evals, w) in zip(seeds, results) for e, r in evals]
+
+
+def summarize(run: str, doc: dict, episodes: int, seeds: list[int],
+              results: list[tuple[list[tuple[int, float]], float]], optimal: float, bar: float,
+              wall_s: float | None) -> dict:
+    """The summary of ``result.json`` (as ``learn_actor_critic.py`` writes for our runs) over ``seeds``;
+    ``wall_s`` is None for a report of finished seeds while the run goes on."""
+    final = np.array([evals[-1][1] for evals, _ in results])
+    return {"run": run, "implementation": doc["implementation"]["name"], "episodes": episodes,
+            "seeds": seeds, "optimal": round(optimal, 3), "final_eval_return": [round(float(x), 3) for x in final],
+            "mean": round(float(final.mean()), 3),
+            "se": round(float(final.std(ddof=1) / np.sqrt(len(final))), 3) if len(final) > 1 else None,
+            "bar": f">= {bar} x optimal", "seeds_meeting_bar": int(np.sum(final >= bar * optimal)),
+            "wall_s_per_seed": [round(w, 1) for _, w in results],
+            "wall_s": None if wall_s is None else round(wall_s, 1),
+            **bar_history(metric_rows(seeds, results), seeds, optimal, bar)}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--cell", required=True, choices=sorted(CELLS))
@@ -157,6 +184,8 @@ def main() -> None:
     p.add_argument("--macromarl", type=Path, default=Path("/tmp/ref/MacroMARL"), help="their repository")
     p.add_argument("--bar", type=float, default=0.9, help="fraction of the optimal return that counts as solved")
     p.add_argument("--out", type=Path, default=Path("runs/reference"))
+    p.add_argument("--report", action="store_true",
+                   help="print the summary of the seeds that finished so far (while a run goes on); run nothing")
     args = p.parse_args()
     if args.threads < 1:
         raise SystemExit("--threads must be >= 1")
@@ -179,24 +208,23 @@ def main() -> None:
     text = yaml.safe_dump(doc, sort_keys=False)
     if (run_dir / "config.yaml").exists() and (run_dir / "config.yaml").read_text() != text:
         raise SystemExit(f"{run_dir} holds a reference run of other settings; delete it or choose another --out")
+    optimal = make_env(cfg).optimal_return
+    if args.report:
+        seeds = [s for s in seeds if (run_dir / f"seed{s}" / "done.json").is_file()]
+        if not seeds:
+            raise SystemExit(f"no seed of {run_dir} has finished yet (no seedN/done.json)")
+        results = [read_done(run_dir / f"seed{s}" / "done.json") for s in seeds]
+        print(json.dumps(summarize(run_dir.name, doc, cfg.total_episodes, seeds, results, optimal, args.bar, None)))
+        return
     atomic_write(run_dir / "config.yaml", text)  # the same settings again: finished seeds are read back
 
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": str(args.threads), "MKL_NUM_THREADS": str(args.threads)}
     t0 = time.perf_counter()
     with ThreadPoolExecutor(args.procs) as pool:
         results = list(pool.map(lambda s: run_seed(args.python, script, flags, s, run_dir / f"seed{s}", env), seeds))
-    rows = [{"seed": s, "episodes": e, "eval_return": r, "wall_s": round(w, 1)}
-            for s, (evals, w) in zip(seeds, results) for e, r in evals]
-    write_metrics(run_dir, rows)
-
-    optimal = make_env(cfg).optimal_return
-    final = np.array([evals[-1][1] for evals, _ in results])
-    summary = {"run": run_dir.name, "implementation": doc["implementation"]["name"], "episodes": cfg.total_episodes,
-               "seeds": seeds, "optimal": round(optimal, 3), "final_eval_return": [round(float(x), 3) for x in final],
-               "mean": round(float(final.mean()), 3), "bar": f">= {args.bar} x optimal",
-               "seeds_meeting_bar": int(np.sum(final >= args.bar * optimal)),
-               "wall_s_per_seed": [round(w, 1) for _, w in results], "wall_s": round(time.perf_counter() - t0, 1),
-               **bar_history(rows, seeds, optimal, args.bar)}
+    write_metrics(run_dir, metric_rows(seeds, results))
+    summary = summarize(run_dir.name, doc, cfg.total_episodes, seeds, results, optimal, args.bar,
+                        time.perf_counter() - t0)
     atomic_write(run_dir / "result.json", json.dumps(summary, indent=2))
     print(json.dumps(summary), flush=True)
 

@@ -127,6 +127,12 @@ def test_reference_learning_reads_back_finished_seeds_and_refuses_other_settings
     again = run("--set", "total_episodes=20")
     assert {k: v for k, v in again.items() if k != "wall_s"} == {k: v for k, v in first.items() if k != "wall_s"}
     assert calls.read_text().count("run") == 2  # both seeds read back, none run again
+    report = run("--set", "total_episodes=20", "--report")
+    assert report["wall_s"] is None and report["seeds"] == [1, 2]
+    assert {k: v for k, v in report.items() if k != "wall_s"} == {k: v for k, v in first.items() if k != "wall_s"}
+    with pytest.raises(SystemExit, match="no seed of .* has finished yet"):
+        run("--set", "total_episodes=30", "--report")
+    assert calls.read_text().count("run") == 2  # a report runs nothing
     (tmp_path / "out" / "6x6-mac-cac+total_episodes=20+seeds1-2" / "config.yaml").write_text("other: 1\n")
     with pytest.raises(SystemExit, match="holds a reference run of other settings"):
         run("--set", "total_episodes=20")

@@ -45,6 +45,7 @@ import yaml
 
 from macmarl.config import parse_overrides, to_dict
 from macmarl.experiment import make_env, resolve_config
+from macmarl.plots import standard_error
 from macmarl.runs import atomic_write, write_metrics
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -163,7 +164,7 @@ def summarize(run: str, doc: dict, episodes: int, seeds: list[int],
     return {"run": run, "implementation": doc["implementation"]["name"], "episodes": episodes,
             "seeds": seeds, "optimal": round(optimal, 3), "final_eval_return": [round(float(x), 3) for x in final],
             "mean": round(float(final.mean()), 3),
-            "se": round(float(final.std(ddof=1) / np.sqrt(len(final))), 3) if len(final) > 1 else None,
+            "se": round(float(standard_error(final)), 3),
             "bar": f">= {bar} x optimal", "seeds_meeting_bar": int(np.sum(final >= bar * optimal)),
             "wall_s_per_seed": [round(w, 1) for _, w in results],
             "wall_s": None if wall_s is None else round(wall_s, 1),

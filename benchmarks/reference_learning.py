@@ -24,7 +24,8 @@ implementation), so ``macmarl plot OURS THEIRS`` compares the two; ``result.json
 same summary as ``benchmarks/learn_actor_critic.py`` writes for our runs (final return per
 seed, seeds at the bar, first episode at the bar, last-10 counts). Run the same command again
 after a kill: the seeds that finished are read back (``seedN/done.json``), the others start over.
-``--report`` prints the summary of the seeds finished so far, from another shell while a run goes on.
+``--report`` prints the summary of the seeds finished so far, from another shell while a run goes on
+(it needs neither their clone nor their venv).
 """
 
 from __future__ import annotations
@@ -197,7 +198,7 @@ def main() -> None:
     cfg = resolve_config(env_name, algo, overrides=parse_overrides(args.set))
     value_based = algo.startswith(("mac-dec-q", "mac-cen-q", "mac-dec-ddrqn"))
     script = args.macromarl / "scripts" / ("value_based_main.py" if value_based else "pg_based_main.py")
-    if not script.is_file():
+    if not script.is_file() and not args.report:
         raise SystemExit(f"{script} not found: pass --macromarl with a clone of yuchen-x/MacroMARL")
     flags = vb_flags(cfg) if value_based else pg_flags(cfg)
     tag = "".join(f"+{k}={v}" for k, v in parse_overrides(args.set).items())
@@ -207,8 +208,10 @@ def main() -> None:
            "implementation": {"name": "reference (yuchen-x/MacroMARL, PyTorch)", "script": script.name,
                               "flags": flags, "python": args.python}}
     text = yaml.safe_dump(doc, sort_keys=False)
-    if (run_dir / "config.yaml").exists() and (run_dir / "config.yaml").read_text() != text:
-        raise SystemExit(f"{run_dir} holds a reference run of other settings; delete it or choose another --out")
+    if (run_dir / "config.yaml").exists():  # the settings must match; where their code and venv live need not
+        old = yaml.safe_load((run_dir / "config.yaml").read_text())
+        if not isinstance(old, dict) or any(old.get(k) != doc[k] for k in ("config", "seeds")):
+            raise SystemExit(f"{run_dir} holds a reference run of other settings; delete it or choose another --out")
     optimal = make_env(cfg).optimal_return
     if args.report:
         seeds = [s for s in seeds if (run_dir / f"seed{s}" / "done.json").is_file()]

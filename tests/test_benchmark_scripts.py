@@ -130,6 +130,10 @@ def test_reference_learning_reads_back_finished_seeds_and_refuses_other_settings
     report = run("--set", "total_episodes=20", "--report")
     assert report["wall_s"] is None and report["seeds"] == [1, 2]
     assert {k: v for k, v in report.items() if k != "wall_s"} == {k: v for k, v in first.items() if k != "wall_s"}
+    monkeypatch.setattr("sys.argv", ["reference_learning", "--cell", "6x6:mac-cac", "--seeds", "2", "--set",
+                                     "total_episodes=20", "--out", str(tmp_path / "out"), "--report"])
+    bench.main()  # a report needs neither their clone nor their venv
+    assert json.loads(capsys.readouterr().out)["final_eval_return"] == [260.0, 260.0]
     with pytest.raises(SystemExit, match="no seed of .* has finished yet"):
         run("--set", "total_episodes=30", "--report")
     assert calls.read_text().count("run") == 2  # a report runs nothing

@@ -140,3 +140,11 @@ def test_reference_learning_reads_back_finished_seeds_and_refuses_other_settings
     (tmp_path / "out" / "6x6-mac-cac+total_episodes=20+seeds1-2" / "config.yaml").write_text("other: 1\n")
     with pytest.raises(SystemExit, match="holds a reference run of other settings"):
         run("--set", "total_episodes=20")
+
+
+def test_eval_protocol_bias_takes_the_first_finished_episodes_in_their_order():
+    bench = load_script("eval_protocol_bias")
+    returns = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    lengths = np.array([9, 3, 3, 7, 3])  # three end at step 3 (env order 1, 2, 4), then env 3 at 7
+    assert bench.first_finished_mean(returns, lengths, 2) == (3.0 + 5.0) / 2  # the last 2 of those 3
+    assert bench.first_finished_mean(returns, lengths, 4) == (2.0 + 3.0 + 5.0 + 4.0) / 4

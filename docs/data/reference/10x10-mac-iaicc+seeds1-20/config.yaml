@@ -1,0 +1,98 @@
+config:
+  algo: mac-iaicc
+  env: box-pushing-10x10
+  primitive: false
+  horizon: null
+  total_episodes: 40000
+  gamma: 0.98
+  actor_lr: 0.0003
+  critic_lr: 0.003
+  optimizer: adam
+  clip_norm: null
+  clip_value: null
+  train_freq: 32
+  n_envs: 32
+  ref_collection: true
+  c_train_iteration: 1
+  c_target_update_freq: 64
+  n_step_td: 0
+  eps_start: 1.0
+  eps_end: 0.01
+  eps_stable_at: 6000
+  entropy_coef: 0.0
+  critic_input: state
+  pg_weight: end
+  cac_conditional_logprob: false
+  obs_last_action: false
+  actor_mlp: 32
+  actor_gru: 32
+  actor_head: 32
+  critic_mlp: 32
+  critic_gru: 32
+  critic_head: 32
+  critic_mid: 32
+  eval_freq: 100
+  eval_episodes: 10
+  prefix_cuts: 3
+seeds:
+- 1
+- 2
+- 3
+- 4
+- 5
+- 6
+- 7
+- 8
+- 9
+- 10
+- 11
+- 12
+- 13
+- 14
+- 15
+- 16
+- 17
+- 18
+- 19
+- 20
+implementation:
+  name: reference (yuchen-x/MacroMARL, PyTorch)
+  script: pg_based_main.py
+  flags:
+  - --alg=MacIAISC
+  - --env_id=BP-MA-v0
+  - --n_agent=2
+  - --env_terminate_step=100
+  - --big_box_reward=300
+  - --grid_dim
+  - '10'
+  - '10'
+  - --a_lr=0.0003
+  - --c_lr=0.003
+  - --train_freq=32
+  - --n_env=32
+  - --c_train_iteration=1
+  - --c_target_update_freq=64
+  - --n_step_TD=0
+  - --grad_clip_norm=0
+  - --eps_start=1.0
+  - --eps_end=0.01
+  - --eps_stable_at=6000
+  - --etrpy_w_start=0.0
+  - --etrpy_w_end=0.0
+  - --total_epi=40000
+  - --gamma=0.98
+  - --a_mlp_layer_size
+  - '32'
+  - '32'
+  - --a_rnn_layer_size=32
+  - --c_mlp_layer_size
+  - '32'
+  - '32'
+  - --c_rnn_layer_size=32
+  - --c_mid_layer_size=32
+  - --eval_freq=100
+  - --eval_num_epi=10
+  - --eval_policy
+  - --sample_epi
+  python: /work/refvenv/bin/python

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 import math
@@ -21,7 +22,7 @@ import pytest
 import macmarl.envs.box_pushing  # noqa: F401  (registers box-pushing-*)
 from macmarl import experiment, trajectories
 from macmarl.algos import actor_critic as ac
-from macmarl.collect import Episode, run_episode
+from macmarl.collect import Episode, collect, run_episode
 from macmarl.config import ConfigError
 from macmarl.envs import make
 from macmarl.envs.core import TimeStep
@@ -478,10 +479,11 @@ def test_update_runs_on_overcooked_under_vmap_over_seeds(method):
     assert np.all(np.asarray(after.env_steps) > 0)
 
 
-def test_ref_collection_keeps_the_last_episodes_to_finish():
+@pytest.mark.parametrize("n_envs,count,horizon", [(3, 4, 6), (6, 2, 3)])  # the second: 6 end on one step, 2 kept
+def test_ref_collection_keeps_the_last_episodes_to_finish(n_envs, count, horizon):
     """collect_first_finished against a Python-list runner with the same keys: auto-resetting envs,
     stop once `count` episodes finished, keep the last `count` (lower env index first per step)."""
-    env, n_envs, count = Workers(horizon=6), 3, 4
+    env = Workers(horizon=horizon)
     algo = ac.make_train(ac.ActorCriticConfig(algo="mac-iac", train_freq=count, n_envs=n_envs), env)
     state = algo.init(jax.random.PRNGKey(0))
     act = algo.make_act(state.actor.params, jnp.asarray(0.8))
@@ -494,7 +496,7 @@ def test_ref_collection_keeps_the_last_episodes_to_finish():
     k_reset, key = jax.random.split(key)
     states, ts = reset(jax.random.split(k_reset, n_envs))
     carries = jnp.broadcast_to(algo.carry0, (n_envs, *algo.carry0.shape))
-    running, finished, n_steps = [[] for _ in range(n_envs)], [], 0
+    running, finished, n_steps, most = [[] for _ in range(n_envs)], [], 0, 0
     while len(finished) < count:
         key, k_act, k_step, k_reset = jax.random.split(key, 4)
         (carries, _), (new_states, nts) = step((jax.random.split(k_act, n_envs), jax.random.split(k_step, n_envs)),
@@ -507,10 +509,12 @@ def test_ref_collection_keeps_the_last_episodes_to_finish():
                 finished.append(running[e])
                 running[e] = []
         done = np.asarray(nts.done)[:, None]
+        most = max(most, int(done.sum()))
         pick = lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
         states, ts = jax.tree.map(pick, (fresh_states, fresh_ts), (new_states, nts))
         carries = jnp.where(done[:, :, None], algo.carry0[None], carries)
     want = finished[-count:]
+    assert (most > count) == (n_envs > count)  # the overflow case is exercised where it can occur
     assert int(steps) == n_steps
     # the FIFO of `count` slots holds the last `count` episodes in rotated order
     order = [(len(finished) - count + j) % count for j in range(count)]
@@ -520,6 +524,21 @@ def test_ref_collection_keeps_the_last_episodes_to_finish():
         np.testing.assert_allclose(np.asarray(got.obs[slot, :length]), np.stack([o for o, _, _ in episode]))
         np.testing.assert_array_equal(np.asarray(got.action[slot, :length]), np.stack([a for _, a, _ in episode]))
         np.testing.assert_allclose(np.asarray(got.reward[slot, :length]), [r for _, _, r in episode])
+
+
+def test_ref_evaluation_averages_the_first_episodes_to_finish():
+    """With ``ref_evaluation`` an evaluation is the mean return of collect_first_finished's
+    ``eval_episodes`` episodes over ``n_envs`` envs; without it, of ``eval_episodes`` fresh ones."""
+    env, key = Workers(horizon=6), jax.random.PRNGKey(5)
+    cfg = ac.ActorCriticConfig(algo="mac-iac", train_freq=6, n_envs=6, eval_episodes=2)
+    plain, ref = ac.make_train(cfg, env), ac.make_train(dataclasses.replace(cfg, ref_evaluation=True), env)
+    state = plain.init(jax.random.PRNGKey(0))
+    act = plain.greedy_act(state)
+    discounted = lambda ep: np.sum(np.asarray(ep.reward) * cfg.gamma ** np.arange(env.horizon), axis=-1)  # noqa: E731
+    first, _ = run_cheap(lambda k: ac.collect_first_finished(env, act, plain.carry0, k, 6, 2), key)
+    fresh = run_cheap(lambda k: collect(env, act, plain.carry0, k, 2), key)
+    np.testing.assert_allclose(float(run_cheap(ref.evaluate, state, key)), discounted(first).mean(), rtol=1e-6)
+    np.testing.assert_allclose(float(run_cheap(plain.evaluate, state, key)), discounted(fresh).mean(), rtol=1e-6)
 
 
 # ------------------------------------------------------------------------ configs & presets

@@ -18,6 +18,7 @@ import pytest
 
 import macmarl.envs.box_pushing  # noqa: F401  (registers box-pushing-*)
 from macmarl import experiment, trajectories
+from macmarl.algos import actor_critic as ac
 from macmarl.algos import ppo
 from macmarl.collect import run_episode
 from macmarl.config import ConfigError
@@ -262,6 +263,20 @@ def test_validate_names_the_fix():
         experiment.resolve_config("box-pushing-6x6", "mac-mappo", overrides={"minibatches": 3})
     with pytest.raises(ConfigError, match="gae_lambda"):
         experiment.resolve_config("box-pushing-6x6", "mac-ippo", overrides={"gae_lambda": 1.5})
+
+
+def test_ref_evaluation_averages_the_first_episodes_to_finish():
+    """``ref_evaluation`` reaches PPO's evaluation: the mean return of the first ``eval_episodes``
+    of ``n_envs`` auto-resetting envs to finish (the collector the actor-critic tests check)."""
+    env, key = Workers(horizon=6), jax.random.PRNGKey(5)
+    cfg = ppo.PPOConfig(algo="mac-mappo", critic_input="state", train_freq=6, n_envs=6, eval_episodes=2,
+                        ref_evaluation=True)
+    algo = ppo.make_train(cfg, env)
+    state = algo.init(jax.random.PRNGKey(0))
+    act = algo.greedy_act(state)
+    first, _ = run_cheap(lambda k: ac.collect_first_finished(env, act, algo.carry0, k, 6, 2), key)
+    want = np.sum(np.asarray(first.reward) * cfg.gamma ** np.arange(env.horizon), axis=-1).mean()
+    np.testing.assert_allclose(float(run_cheap(algo.evaluate, state, key)), want, rtol=1e-6)
 
 
 def test_both_methods_are_registered():

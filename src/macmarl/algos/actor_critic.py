@@ -28,6 +28,8 @@ step; spec §10.x pseudocode), then the critic targets are copied whenever the e
 a multiple of ``c_target_update_freq``. ``ref_collection`` switches to the reference runner's
 batch instead (the last ``train_freq`` episodes to finish among auto-resetting envs, biased
 towards short episodes; spec §12.11 lists it as a deliberate deviation, so it is off by default).
+``ref_evaluation`` likewise evaluates as the reference runner does (spec §9: ``n_envs`` episodes
+side by side, the mean of the first ``eval_episodes`` to finish), so curves compare with theirs.
 
 ``obs_last_action`` (spec §4, off in every script) appends a one-hot of each agent's last
 finished macro-action to its observation; the experiment driver wraps the env for it
@@ -89,6 +91,7 @@ class ActorCriticConfig:
     train_freq: int = 32  # episodes per update (on-policy batch)
     n_envs: int = 32  # parallel envs; train_freq / n_envs waves per update
     ref_collection: bool = False  # ref runner's batch: first train_freq episodes to finish (§8.2, §12.11)
+    ref_evaluation: bool = False  # ref runner's evaluation: n_envs episodes, the first eval_episodes to finish (§9)
     c_train_iteration: int = 1  # critic steps per update
     c_target_update_freq: int = 128  # episodes; hard copy when the episode count is a multiple
     n_step_td: int = 0  # n_step_TD; 0 or 1 = one-step targets
@@ -274,7 +277,8 @@ def collect_first_finished(env: MacroEnv, act: Callable, carry0: Any, key: Array
     """The reference runner's batch (spec §8.2, §12.11), kept as an option: ``n_envs`` envs start
     together and each restarts as soon as its episode ends; stepping stops after the step at which
     ``count`` episodes have finished, and the batch is the last ``count`` episodes to finish (lower
-    env index first within a step, like the runner's FIFO of ``count`` episodes). Unfinished
+    env index first within a step, like the runner's FIFO of ``count`` episodes; with more envs
+    than ``count``, more than ``count`` can end on one step, and the highest-indexed win). Unfinished
     episodes are dropped, which biases the batch towards short episodes.
 
     Returns the records ``[count, H, ...]`` and the number of env steps simulated.
@@ -298,7 +302,9 @@ def collect_first_finished(env: MacroEnv, act: Callable, carry0: Any, key: Array
         bufs = bufs.replace(**{k: getattr(bufs, k).at[rows, at].set(v, mode="drop")
                                for k, v in step_record(ts, nts).items()})
         finished = nts.done & active
-        slot = jnp.where(finished, (done + jnp.cumsum(finished) - 1) % count, count)  # FIFO of `count`
+        rank = jnp.cumsum(finished)  # 1-based order among this step's finishers
+        kept = finished & (rank > jnp.sum(finished) - count)  # only the last `count` of them enter
+        slot = jnp.where(kept, (done + rank - 1) % count, count)  # FIFO of `count`
         out = jax.tree.map(lambda o, b: o.at[slot].set(b, mode="drop"), out, bufs)
         out_len = out_len.at[slot].set(t + 1, mode="drop")
         fresh_states, fresh_ts = jax.vmap(env.reset)(jax.random.split(k_reset, n_envs))
@@ -316,6 +322,17 @@ def collect_first_finished(env: MacroEnv, act: Callable, carry0: Any, key: Array
     keep = jnp.arange(H)[None, :] < final[6][:, None]  # [count, H]: the steps of each kept episode
     out = jax.tree.map(lambda o: jnp.where(keep.reshape(keep.shape + (1,) * (o.ndim - 2)), o, 0), final[5])
     return out, final[8]
+
+
+def evaluation_return(cfg: ActorCriticConfig, env: MacroEnv, act: Callable, carry0: Any, key: Array) -> Array:
+    """One evaluation (spec §9): the mean discounted return of ``eval_episodes`` episodes of ``act``
+    run to their ends, or with ``ref_evaluation`` the reference runner's: ``n_envs`` episodes start
+    together, each env restarts when its episode ends, and the mean is over the first
+    ``eval_episodes`` to finish (:func:`collect_first_finished`), which favours short episodes."""
+    if not cfg.ref_evaluation:
+        return mean_return(env, act, carry0, key, cfg.eval_episodes, cfg.gamma)
+    ep, _ = collect_first_finished(env, act, carry0, key, cfg.n_envs, cfg.eval_episodes)
+    return jnp.mean(discounted_returns(ep, cfg.gamma))
 
 
 # ---------------------------------------------------------------------------------- builder
@@ -561,8 +578,9 @@ def make_train(cfg: ActorCriticConfig, env: MacroEnv) -> ActorCritic:
         return jax.lax.scan(iteration, s, None, length=k)
 
     def evaluate(s: ACState, key: Array) -> Array:
-        """Mean discounted return of ``eval_episodes`` episodes sampled from π (ε = 0; §9)."""
-        return mean_return(env, greedy_act(s), carry0, key, cfg.eval_episodes, cfg.gamma)
+        """Mean discounted return of π's episodes (ε = 0; §9): ``eval_episodes`` run to their ends, or
+        with ``ref_evaluation`` the reference runner's first to finish (:func:`evaluation_return`)."""
+        return evaluation_return(cfg, env, greedy_act(s), carry0, key)
 
     return ActorCritic(
         cfg=cfg, env=env, init=init, update=update, evaluate=evaluate, greedy_act=greedy_act, carry0=carry0,

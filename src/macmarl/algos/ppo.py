@@ -45,7 +45,7 @@ from macmarl import trajectories
 from macmarl.algos import actor_critic as ac
 from macmarl.algos.value_based import Learner, make_optimizer, take
 from macmarl.batching import on_live_prefix, prefix_lengths
-from macmarl.collect import Episode, collect, discounted_returns, mean_return
+from macmarl.collect import Episode, collect, discounted_returns
 from macmarl.config import require
 from macmarl.envs.core import MacroEnv
 
@@ -83,6 +83,7 @@ class PPOConfig:
     train_freq: int = 32  # episodes per update (the on-policy batch)
     n_envs: int = 32  # parallel envs; train_freq / n_envs waves per update
     ref_collection: bool = False  # reference runner's batch (actor_critic.collect_first_finished)
+    ref_evaluation: bool = False  # reference runner's evaluation (actor_critic.evaluation_return)
     eps_start: float = 0.0  # ε-mixture exploration as in the actor-critic methods (0: none)
     eps_end: float = 0.0
     eps_stable_at: int = 4000
@@ -131,7 +132,7 @@ class PPOConfig:
     def streams_config(self) -> ac.ActorCriticConfig:
         """The actor-critic config whose nets, acting and streams this method uses."""
         same = ("env", "primitive", "horizon", "total_episodes", "gamma", "optimizer", "train_freq", "n_envs",
-                "ref_collection", "eps_start", "eps_end", "eps_stable_at", "critic_input", "obs_last_action",
+                "ref_collection", "ref_evaluation", "eps_start", "eps_end", "eps_stable_at", "critic_input", "obs_last_action",
                 "actor_mlp", "actor_gru", "actor_head", "critic_mlp", "critic_gru", "critic_head", "critic_mid",
                 "eval_freq", "eval_episodes", "prefix_cuts")
         return ac.ActorCriticConfig(algo=STREAMS[self.algo], **{k: getattr(self, k) for k in same})
@@ -409,8 +410,9 @@ def make_train(cfg: PPOConfig, env: MacroEnv) -> PPO:
         return base.make_act(s.actor.params, jnp.zeros(()))
 
     def evaluate(s: PPOState, key: Array) -> Array:
-        """Mean discounted return of ``eval_episodes`` episodes sampled from π (ε = 0)."""
-        return mean_return(env, greedy_act(s), base.carry0, key, cfg.eval_episodes, cfg.gamma)
+        """Mean discounted return of π's episodes (ε = 0), as the actor-critic methods evaluate
+        (``ac.evaluation_return``: run to their ends, or the first to finish with ``ref_evaluation``)."""
+        return ac.evaluation_return(base.cfg, env, greedy_act(s), base.carry0, key)
 
     return PPO(cfg=cfg, env=env, ac=base, init=init, update=update, evaluate=evaluate, greedy_act=greedy_act,
                carry0=base.carry0, iteration_episodes=cfg.train_freq, prepare=prepare, learn=learn,

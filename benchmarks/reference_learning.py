@@ -31,6 +31,7 @@ after a kill: the seeds that finished are read back (``seedN/done.json``), the o
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import re
@@ -172,6 +173,17 @@ def summarize(run: str, doc: dict, episodes: int, seeds: list[int],
             **bar_history(metric_rows(seeds, results), seeds, optimal, bar)}
 
 
+def same_settings(old: Any, doc: dict, cfg: Any) -> bool:
+    """Whether a run directory's ``config.yaml`` (``old``) holds the settings of ``doc``: the same
+    seeds and config, where a field the older file lacks (added to the library since) counts as
+    its default."""
+    if not isinstance(old, dict) or old.get("seeds") != doc["seeds"] or not isinstance(old.get("config"), dict):
+        return False
+    defaults = {f.name: f.default for f in dataclasses.fields(cfg)}
+    return set(old["config"]) <= set(doc["config"]) and all(
+        old["config"].get(k, defaults.get(k)) == v for k, v in doc["config"].items())
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--cell", required=True, choices=sorted(CELLS))
@@ -210,7 +222,7 @@ def main() -> None:
     text = yaml.safe_dump(doc, sort_keys=False)
     if (run_dir / "config.yaml").exists():  # the settings must match; where their code and venv live need not
         old = yaml.safe_load((run_dir / "config.yaml").read_text())
-        if not isinstance(old, dict) or any(old.get(k) != doc[k] for k in ("config", "seeds")):
+        if not same_settings(old, doc, cfg):
             raise SystemExit(f"{run_dir} holds a reference run of other settings; delete it or choose another --out")
     optimal = make_env(cfg).optimal_return
     if args.report:

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import yaml
 
 from macmarl.algos import actor_critic, ppo
 from macmarl.envs import make
@@ -137,14 +138,24 @@ def test_reference_learning_reads_back_finished_seeds_and_refuses_other_settings
     with pytest.raises(SystemExit, match="no seed of .* has finished yet"):
         run("--set", "total_episodes=30", "--report")
     assert calls.read_text().count("run") == 2  # a report runs nothing
-    (tmp_path / "out" / "6x6-mac-cac+total_episodes=20+seeds1-2" / "config.yaml").write_text("other: 1\n")
+    saved = tmp_path / "out" / "6x6-mac-cac+total_episodes=20+seeds1-2" / "config.yaml"
+    older = yaml.safe_load(saved.read_text())
+    del older["config"]["ref_evaluation"]  # written before the field existed: its default is assumed
+    saved.write_text(yaml.safe_dump(older))
+    assert run("--set", "total_episodes=20", "--report")["seeds"] == [1, 2]
+    older["config"]["ref_evaluation"] = True
+    saved.write_text(yaml.safe_dump(older))
+    with pytest.raises(SystemExit, match="holds a reference run of other settings"):
+        run("--set", "total_episodes=20", "--report")
+    saved.write_text("other: 1\n")
     with pytest.raises(SystemExit, match="holds a reference run of other settings"):
         run("--set", "total_episodes=20")
 
 
-def test_eval_protocol_bias_takes_the_first_finished_episodes_in_their_order():
+def test_eval_protocol_bias_finds_the_first_finished_average_above_the_full_one():
+    """The random policy on Box Pushing 4x4: episodes that end early (a box reached the goal) are
+    the rewarded ones, so the first 4 of 8 restarting envs to finish score far above 4 episodes
+    run to their ends (0.11 against 15.21 with these settings)."""
     bench = load_script("eval_protocol_bias")
-    returns = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
-    lengths = np.array([9, 3, 3, 7, 3])  # three end at step 3 (env order 1, 2, 4), then env 3 at 7
-    assert bench.first_finished_mean(returns, lengths, 2) == (3.0 + 5.0) / 2  # the last 2 of those 3
-    assert bench.first_finished_mean(returns, lengths, 4) == (2.0 + 3.0 + 5.0 + 4.0) / 4
+    full, first = bench.protocol_means(make("box-pushing-4x4"), seed=0, n_env=8, episodes=4, evaluations=20)
+    assert np.isfinite(full) and first > full + 5.0

@@ -13,6 +13,7 @@ config:
   train_freq: 32
   n_envs: 32
   ref_collection: true
+  ref_evaluation: false
   c_train_iteration: 1
   c_target_update_freq: 64
   n_step_td: 0

@@ -1,0 +1,51 @@
+config:
+  algo: mac-cac
+  env: overcooked-a
+  primitive: false
+  horizon: null
+  total_episodes: 60000
+  gamma: 0.99
+  actor_lr: 0.0001
+  critic_lr: 0.003
+  optimizer: adam
+  clip_norm: null
+  clip_value: null
+  train_freq: 8
+  n_envs: 8
+  ref_collection: true
+  ref_evaluation: false
+  c_train_iteration: 1
+  c_target_update_freq: 32
+  n_step_td: 5
+  eps_start: 1.0
+  eps_end: 0.05
+  eps_stable_at: 20000
+  entropy_coef: 0.0
+  critic_input: history
+  pg_weight: end
+  cac_conditional_logprob: false
+  obs_last_action: false
+  actor_mlp: 32
+  actor_gru: 32
+  actor_head: 32
+  critic_mlp: 128
+  critic_gru: 64
+  critic_head: 64
+  critic_mid: 32
+  eval_freq: 100
+  eval_episodes: 10
+  prefix_cuts: 3
+seeds:
+- 0
+- 1
+devices: 2
+provenance:
+  macmarl: 0.1.0
+  jax: 0.10.2
+  flax: 0.12.8
+  optax: 0.2.9
+  numpy: 2.4.6
+  python: 3.11.7
+  git_commit: 951795c25c010bb8d1729ac5bdeb6fc046090b44
+  git_dirty: false
+  device: cpu
